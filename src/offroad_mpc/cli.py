@@ -1,0 +1,163 @@
+"""Command line: ``offroad-mpc run``, ``offroad-mpc tune-pid``."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from offroad_mpc.errors import InputError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Terrain-aware drive control of electric ground robots: simulate, compare, tune.",
+)
+console = Console(stderr=True)
+# a wide table even when piped: the summary has thirteen columns
+stdout = Console(width=None if sys.stdout.isatty() else 160)
+
+
+def _scenario(config: Optional[Path], terrain: Optional[str], duration: Optional[float], road_indexing: Optional[str]):
+    from offroad_mpc.scenario import Scenario, TerrainSpec
+
+    scenario = Scenario.load(config) if config else Scenario()
+    changes = {}
+    if terrain is not None:
+        changes["terrain"] = TerrainSpec(name=terrain) if not terrain.lower().endswith(".csv") else TerrainSpec(csv=terrain)
+    simulation = scenario.simulation.model_dump()
+    if duration is not None:
+        simulation["duration_s"] = duration
+        if scenario.simulation.window_s is not None and scenario.simulation.window_s > duration:
+            simulation["window_s"] = duration
+    if road_indexing is not None:
+        simulation["road_indexing"] = road_indexing
+    changes["simulation"] = simulation
+    return scenario.with_changes(**changes)
+
+
+@app.command()
+def run(
+    scheme: Annotated[Optional[list[str]], typer.Option("--scheme", "-s", help="scheme to run (repeatable); default all")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="ditch, ramp-30, ramp-47-13, ditch:DOWN,UP or a CSV file")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
+    duration: Annotated[Optional[float], typer.Option(help="simulated time [s] (default 14)")] = None,
+    output: Annotated[Path, typer.Option(help="directory for summary.json, time series and figures")] = Path("results"),
+    road_indexing: Annotated[Optional[str], typer.Option(help="position (physical, default) or time (thesis reproduction aid)")] = None,
+    figures: Annotated[bool, typer.Option(help="write the PNG figures")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress, no table")] = False,
+) -> None:
+    """Run every control scheme on the scenario (default: the thesis ditch) and write the results."""
+    from offroad_mpc.controllers.schemes import SCHEMES
+    from offroad_mpc.report.outputs import SUMMARY_COLUMNS, summary_rows, write_summary, write_time_series
+    from offroad_mpc.runner import run_scheme
+
+    started = time.perf_counter()
+    scenario = _scenario(config, terrain, duration, road_indexing)
+    names = list(dict.fromkeys(scheme)) if scheme else list(SCHEMES)
+    for name in names:
+        if name not in SCHEMES:
+            raise InputError(f"--scheme {name!r} is unknown; choose from {', '.join(SCHEMES)}")
+    road = scenario.build_terrain()
+    output.mkdir(parents=True, exist_ok=True)
+    results = []
+    with Progress(
+        TextColumn("{task.description:<20}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeElapsedColumn(),
+        console=console, disable=quiet, transient=True,
+    ) as progress:
+        for name in names:
+            task = progress.add_task(name, total=1.0)
+            result = run_scheme(scenario, name, road, lambda f, task=task: progress.update(task, completed=f))
+            results.append(result)
+            write_time_series(result.signals, output / f"{name}.csv", scenario.simulation.log_interval_s)
+    summaries = [r.summary for r in results]
+    write_summary(scenario.to_dict(road), summaries, output / "summary.json")
+    if figures:
+        from offroad_mpc.report.render import render_run_figures
+
+        render_run_figures(results, road, scenario, output)
+    if not quiet:
+        table = Table(title=f"{road.describe()} — {scenario.simulation.road_indexing}-indexed road, window {scenario.simulation.window:g} s")
+        for _, label in SUMMARY_COLUMNS:
+            table.add_column(label, justify="right" if label not in ("scheme", "MV") else "left")
+        for row in summary_rows(summaries):
+            table.add_row(*row)
+        stdout.print(table)
+        worst = max(r["energy_balance_residual"] for r in summaries)
+        stdout.print(
+            f"energy balance residual <= {worst:.1e} (relative); results in {output}/ "
+            f"({time.perf_counter() - started:.1f} s)"
+        )
+
+
+@app.command("tune-pid")
+def tune_pid(
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
+    output: Annotated[Path, typer.Option(help="where to write the tuned-gain record")] = Path("results/tuned_pid.json"),
+    points_per_decade: Annotated[int, typer.Option(min=1, max=10, help="coarse grid density")] = 1,
+    refine_per_decade: Annotated[int, typer.Option(min=1, max=20, help="refinement grid density")] = 4,
+    workers: Annotated[int, typer.Option(min=1, max=64, help="worker processes")] = 2,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Reproduce the thesis's log-spaced PID gain search (0.001 .. 10000) with a stated objective."""
+    from offroad_mpc.study.pid_tuning import OBJECTIVE, search_gains, write_record
+
+    scenario = _scenario(config, None, None, None)
+    with Progress(
+        TextColumn("gain search"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+        console=console, disable=quiet, transient=True,
+    ) as progress:
+        task = progress.add_task("search", total=None)
+
+        def report(done: int, total: int) -> None:
+            progress.update(task, completed=done, total=total)
+
+        result = search_gains(
+            scenario, points_per_decade=points_per_decade, refine_per_decade=refine_per_decade,
+            workers=workers, progress=report,
+        )
+    output.parent.mkdir(parents=True, exist_ok=True)
+    write_record(result, scenario, output)
+    best = result.best
+    stdout.print(
+        f"best gains: Kp {best.kp:.4g}, Ki {best.ki:.4g}, Kd {best.kd:.4g} "
+        f"(admissible {best.admissible}, IAE {best.iae_rad:.1f} rad, drawn {best.energy_drawn_J:.1f} J, "
+        f"voltage variation {best.voltage_variation_V_per_s:.1f} V/s); "
+        f"{sum(c.admissible for c in result.evaluated)} of {len(result.evaluated)} candidates admissible"
+    )
+    stdout.print(f"objective: {OBJECTIVE}")
+    stdout.print(f"written to {output}")
+
+
+def main() -> None:
+    """Entry point: bad input exits with status 2 and one line, never a traceback."""
+    try:
+        app(standalone_mode=False)
+    except InputError as error:
+        console.print(f"[bold red]error:[/] {error}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except typer.Exit as exit_:
+        sys.exit(exit_.exit_code)
+    except typer.Abort:
+        console.print("aborted")
+        sys.exit(130)
+    except Exception as error:  # click usage errors
+        import click
+
+        if isinstance(error, click.exceptions.UsageError):
+            error.show()
+            sys.exit(2)
+        if isinstance(error, click.exceptions.ClickException):
+            error.show()
+            sys.exit(error.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+"""Open-loop schemes of the thesis (2.1.2 constant voltage, 2.1.3 constant current)."""
+
+from __future__ import annotations
+
+from offroad_mpc.controllers.base import Controller, Measurement, Preview
+from offroad_mpc.plant import Converter
+
+
+class ConstantCommand(Controller):
+    """Holds a constant converter reference: 4.3 V (voltage source) or 135 mA (current source)."""
+
+    def __init__(self, name: str, converter: Converter, value: float, period_s: float = 0.02) -> None:
+        self.name = name
+        self.manipulated_variable = converter
+        self.value = float(value)
+        self.period_s = float(period_s)
+
+    def step(self, measurement: Measurement, preview: Preview) -> float:
+        return self.value
+
+    def describe(self) -> dict[str, object]:
+        unit = "V" if self.manipulated_variable is Converter.VOLTAGE else "A"
+        return {"period_s": self.period_s, f"command_{unit}": self.value}

@@ -1,0 +1,150 @@
+"""The named control schemes and their settings (thesis defaults), built from a scenario."""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from typing import Any, Callable, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from offroad_mpc.controllers.base import Controller
+from offroad_mpc.controllers.open_loop import ConstantCommand
+from offroad_mpc.controllers.pid import SpeedPID
+from offroad_mpc.errors import InputError, input_error_from_validation
+from offroad_mpc.params import RobotParams
+from offroad_mpc.plant import Converter
+
+TUNED_PID_RESOURCE = "tuned_pid.json"
+
+
+class _Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class ConstantVoltageSettings(_Settings):
+    """Thesis 2.1.2: constant armature voltage."""
+
+    voltage_V: float = Field(4.3, ge=-1000, le=1000)
+    period_s: float = Field(0.02, gt=0, le=1)
+
+
+class ConstantCurrentSettings(_Settings):
+    """Thesis 2.1.3: constant armature current through the current-controlled converter."""
+
+    current_A: float = Field(0.135, ge=-1000, le=1000)
+    period_s: float = Field(0.02, gt=0, le=1)
+
+
+class SpeedPIDSettings(_Settings):
+    """Thesis 2.2.1: PID speed control by voltage (gains found by trial and error)."""
+
+    kp: float = Field(10.0, ge=0, le=1e6)
+    ki: float = Field(0.7, ge=0, le=1e6)
+    kd: float = Field(0.09, ge=0, le=1e6)
+    reference_wheel_speed_rad_s: float | None = Field(None, gt=0, le=1e3, description="default: rated")
+    period_s: float = Field(1e-3, gt=0, le=1)
+    derivative_filter_N: float | None = Field(100.0, gt=0, le=1e6)
+    integrator: Literal["forward_euler", "backward_euler", "trapezoidal"] = "trapezoidal"
+    anti_windup: Literal["none", "clamping", "back_calculation"] = "none"
+
+
+class SpeedPCurrentSettings(_Settings):
+    """Thesis 2.2.2: P speed control by armature current (unity gain)."""
+
+    gain_A_per_rad_s: float = Field(1.0, ge=0, le=1e6)
+    reference_wheel_speed_rad_s: float | None = Field(None, gt=0, le=1e3, description="default: rated")
+    period_s: float = Field(1e-3, gt=0, le=1)
+
+
+def _validated(model: type[_Settings], scheme: str, values: dict[str, Any]) -> Any:
+    try:
+        return model(**values)
+    except ValidationError as error:
+        raise input_error_from_validation(error, model, prefix=f"schemes.{scheme}") from None
+
+
+def _reference(params: RobotParams, wheel_speed: float | None) -> float:
+    return params.rated_motor_speed_rad_s if wheel_speed is None else wheel_speed * params.gear_ratio
+
+
+def _open_loop_voltage(params: RobotParams, values: dict[str, Any]) -> Controller:
+    s = _validated(ConstantVoltageSettings, "open_loop_voltage", values)
+    return ConstantCommand("open_loop_voltage", Converter.VOLTAGE, s.voltage_V, s.period_s)
+
+
+def _open_loop_current(params: RobotParams, values: dict[str, Any]) -> Controller:
+    s = _validated(ConstantCurrentSettings, "open_loop_current", values)
+    return ConstantCommand("open_loop_current", Converter.CURRENT, s.current_A, s.period_s)
+
+
+def _speed_pid(name: str, params: RobotParams, s: SpeedPIDSettings) -> SpeedPID:
+    return SpeedPID(
+        name,
+        Converter.VOLTAGE,
+        s.kp,
+        s.ki,
+        s.kd,
+        _reference(params, s.reference_wheel_speed_rad_s),
+        period_s=s.period_s,
+        output_limit=params.voltage_limit_V,
+        derivative_filter=s.derivative_filter_N,
+        integrator=s.integrator,
+        anti_windup=s.anti_windup,
+    )
+
+
+def _pid_voltage(params: RobotParams, values: dict[str, Any]) -> Controller:
+    return _speed_pid("pid_voltage", params, _validated(SpeedPIDSettings, "pid_voltage", values))
+
+
+def tuned_pid_record() -> dict[str, Any]:
+    """The stored result of ``offroad-mpc tune-pid`` (gains, objective, grid, provenance)."""
+    try:
+        text = resources.files("offroad_mpc.data").joinpath(TUNED_PID_RESOURCE).read_text()
+    except FileNotFoundError:
+        raise InputError(
+            "pid_voltage_tuned: no tuned gains stored; run `offroad-mpc tune-pid` first"
+        ) from None
+    return json.loads(text)
+
+
+def _pid_voltage_tuned(params: RobotParams, values: dict[str, Any]) -> Controller:
+    record = tuned_pid_record()
+    defaults = {"anti_windup": "clamping", **record["gains"]}
+    settings = _validated(SpeedPIDSettings, "pid_voltage_tuned", {**defaults, **values})
+    return _speed_pid("pid_voltage_tuned", params, settings)
+
+
+def _p_current(params: RobotParams, values: dict[str, Any]) -> Controller:
+    s = _validated(SpeedPCurrentSettings, "p_current", values)
+    return SpeedPID(
+        "p_current",
+        Converter.CURRENT,
+        s.gain_A_per_rad_s,
+        0.0,
+        0.0,
+        _reference(params, s.reference_wheel_speed_rad_s),
+        period_s=s.period_s,
+        output_limit=params.current_limit_A,
+        derivative_filter=None,
+    )
+
+
+SchemeFactory = Callable[[RobotParams, dict[str, Any]], Controller]
+
+SCHEMES: dict[str, SchemeFactory] = {
+    "open_loop_voltage": _open_loop_voltage,
+    "open_loop_current": _open_loop_current,
+    "pid_voltage": _pid_voltage,
+    "pid_voltage_tuned": _pid_voltage_tuned,
+    "p_current": _p_current,
+}
+"""Every scheme `offroad-mpc run` knows, in report order."""
+
+
+def build_controller(scheme: str, params: RobotParams, settings: dict[str, Any] | None = None) -> Controller:
+    """Instantiate a scheme by name with optional setting overrides."""
+    if scheme not in SCHEMES:
+        raise InputError(f"scheme = {scheme!r} is unknown; choose from {', '.join(SCHEMES)}")
+    return SCHEMES[scheme](params, dict(settings or {}))

@@ -1,0 +1,119 @@
+"""Figures: the thesis's ten-panel run figure (a)-(j) and an overlay comparing schemes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+PANELS: tuple[tuple[str, str, str], ...] = (
+    ("slope_deg", "(a) road slope α", "deg"),
+    ("load_torque_Nm", "(b) load torque T_mech", "N m"),
+    ("motor_speed_rad_s", "(c) motor speed ω", "rad/s"),
+    ("output_power_per_wheel_W", "(d) output power per wheel P_out", "W"),
+    ("normalized_acceleration", "(e) normalised acceleration ξ", "–"),
+    ("armature_voltage_V", "(f) armature voltage V_a", "V"),
+    ("armature_current_A", "(g) armature current I_a", "A"),
+    ("back_emf_V", "(h) back-emf E_a", "V"),
+    ("input_power_per_motor_W", "(i) input power per motor P_in", "W"),
+    ("electromagnetic_torque_Nm", "(j) electromagnetic torque T_em", "N m"),
+)
+
+SCHEME_COLOURS = {
+    "open_loop_voltage": "#7f7f7f",
+    "open_loop_current": "#bcbd22",
+    "pid_voltage": "#d62728",
+    "pid_voltage_tuned": "#ff7f0e",
+    "p_current": "#9467bd",
+    "mpc_voltage": "#1f77b4",
+    "mpc_current": "#17becf",
+    "economic_mpc": "#2ca02c",
+    "optimum": "#000000",
+}
+
+
+def _decimate(signal: Mapping[str, np.ndarray], points: int = 2000) -> slice:
+    step = max(1, len(signal["time_s"]) // points)
+    return slice(None, None, step)
+
+
+def ten_panel_figure(
+    signal: Mapping[str, np.ndarray],
+    title: str,
+    path: Path,
+    crossing_time_s: float | None = None,
+) -> Path:
+    """Write the thesis-style figure (a)-(j) of one run, with the finish time marked."""
+    cut = _decimate(signal)
+    t = signal["time_s"][cut]
+    # fixed margins: constrained layout would double the rendering time of ``offroad-mpc run``
+    figure, axes = plt.subplots(5, 2, figsize=(11, 12), sharex=True)
+    figure.subplots_adjust(left=0.07, right=0.98, bottom=0.05, top=0.94, hspace=0.32, wspace=0.18)
+    for axis, (key, label, unit) in zip(axes.flat, PANELS):
+        axis.plot(t, signal[key][cut], lw=1.0, color="#1f77b4")
+        axis.set_title(label, fontsize=9, loc="left")
+        axis.set_ylabel(unit, fontsize=8)
+        axis.grid(alpha=0.3)
+        axis.tick_params(labelsize=8)
+        if crossing_time_s is not None:
+            axis.axvline(crossing_time_s, color="#2ca02c", lw=0.8, ls="--")
+    for axis in axes[-1]:
+        axis.set_xlabel("time [s]", fontsize=8)
+    figure.suptitle(title, fontsize=11)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path
+
+
+def overlay_figure(
+    runs: Sequence[tuple[str, Mapping[str, np.ndarray]]],
+    elevation: tuple[np.ndarray, np.ndarray],
+    finish_m: float,
+    speed_limit_mps: float,
+    title: str,
+    path: Path,
+) -> Path:
+    """Compare schemes: speed over position (with the ditch drawn), voltage, current and energy."""
+    figure, axes = plt.subplots(2, 2, figsize=(12, 8))
+    figure.subplots_adjust(left=0.06, right=0.94, bottom=0.07, top=0.92, hspace=0.3, wspace=0.28)
+    speed_axis, energy_axis, voltage_axis, current_axis = axes.flat
+    ground = speed_axis.twinx()
+    ground.fill_between(elevation[0], elevation[1], elevation[1].min() - 0.05, color="#d9c8a9", alpha=0.5, lw=0)
+    ground.set_ylabel("elevation [m]", fontsize=8, color="#8c6d31")
+    ground.tick_params(labelsize=8)
+    speed_axis.set_zorder(ground.get_zorder() + 1)
+    speed_axis.patch.set_visible(False)
+    for name, signal in runs:
+        cut = _decimate(signal)
+        colour = SCHEME_COLOURS.get(name)
+        speed_axis.plot(signal["position_m"][cut], signal["speed_mps"][cut], lw=1.2, label=name, color=colour)
+        energy_axis.plot(signal["time_s"][cut], signal["energy_J"][cut], lw=1.2, label=name, color=colour)
+        voltage_axis.plot(signal["time_s"][cut], signal["armature_voltage_V"][cut], lw=0.9, label=name, color=colour)
+        current_axis.plot(signal["time_s"][cut], signal["armature_current_A"][cut], lw=0.9, label=name, color=colour)
+    speed_axis.axvline(finish_m, color="k", lw=0.8, ls="--")
+    speed_axis.axhline(speed_limit_mps, color="#d62728", lw=0.8, ls=":")
+    speed_axis.set_xlim(0, finish_m * 1.1)
+    speed_axis.set_xlabel("position [m]")
+    speed_axis.set_ylabel("speed [m/s]")
+    speed_axis.set_title("speed over the road (finish dashed, speed limit dotted)", fontsize=9, loc="left")
+    energy_axis.set_title("electrical energy, both motors (regeneration credited)", fontsize=9, loc="left")
+    energy_axis.set_xlabel("time [s]")
+    energy_axis.set_ylabel("J")
+    voltage_axis.set_title("armature voltage", fontsize=9, loc="left")
+    voltage_axis.set_xlabel("time [s]")
+    voltage_axis.set_ylabel("V")
+    current_axis.set_title("armature current", fontsize=9, loc="left")
+    current_axis.set_xlabel("time [s]")
+    current_axis.set_ylabel("A")
+    for axis in axes.flat:
+        axis.grid(alpha=0.3)
+    energy_axis.legend(fontsize=8)
+    figure.suptitle(title, fontsize=11)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path

@@ -1,0 +1,124 @@
+"""Writing results: ``summary.json``, time-series CSVs, figures, and the summary table."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from offroad_mpc import __version__
+
+TIME_SERIES_COLUMNS = (
+    "time_s",
+    "position_m",
+    "speed_mps",
+    "slope_deg",
+    "load_torque_Nm",
+    "motor_speed_rad_s",
+    "output_power_per_wheel_W",
+    "normalized_acceleration",
+    "armature_voltage_V",
+    "armature_current_A",
+    "back_emf_V",
+    "input_power_per_motor_W",
+    "electromagnetic_torque_Nm",
+    "command",
+    "saturated",
+    "energy_J",
+    "energy_drawn_J",
+)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a file so that readers never see it half-written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def write_time_series(signal: Mapping[str, np.ndarray], path: Path, interval_s: float) -> Path:
+    """CSV of every logged signal, resampled on a uniform time grid of ``interval_s``."""
+    t = signal["time_s"]
+    grid = np.arange(0.0, t[-1] + 0.5 * interval_s, interval_s)
+    grid = grid[grid <= t[-1] + 1e-12]
+    index = np.clip(np.searchsorted(t, grid - 1e-12), 0, len(t) - 1)
+    table = np.column_stack([signal[name][index] for name in TIME_SERIES_COLUMNS])
+    table[:, 0] = t[index]
+    header = ",".join(TIME_SERIES_COLUMNS)
+    lines = [header] + [",".join(f"{value:.7g}" for value in row) for row in table]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_summary(scenario: dict[str, Any], runs: Sequence[dict[str, Any]], path: Path) -> Path:
+    """The ``summary.json`` contract: ``{"scenario": ..., "runs": [...]}`` plus provenance."""
+    document = {
+        "scenario": scenario,
+        "runs": list(runs),
+        "generated": {
+            "tool": "offroad-mpc",
+            "version": __version__,
+            "utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        },
+    }
+    atomic_write_text(path, json.dumps(document, indent=2, default=_json_default, allow_nan=False) + "\n")
+    return path
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("scheme", "scheme"),
+    ("manipulated_variable", "MV"),
+    ("peak_power_W", "peak P [W]"),
+    ("energy_J", "energy [J]"),
+    ("energy_drawn_J", "drawn [J]"),
+    ("practicable", "practicable"),
+    ("saturation_time_s", "at limit [s]"),
+    ("crossed", "crossed"),
+    ("crossing_time_s", "t cross [s]"),
+    ("energy_drawn_to_cross_J", "drawn to cross [J]"),
+    ("max_speed_mps", "v max [m/s]"),
+    ("final_position_m", "x end [m]"),
+    ("stalled", "stalled"),
+)
+
+
+def summary_rows(runs: Sequence[dict[str, Any]]) -> list[list[str]]:
+    """The summary table (Table 2-2's columns and more) as strings."""
+    return [[_fmt(run.get(key)) for key, _ in SUMMARY_COLUMNS] for run in runs]
+
+
+def summary_markdown(runs: Sequence[dict[str, Any]]) -> str:
+    header = "| " + " | ".join(label for _, label in SUMMARY_COLUMNS) + " |"
+    rule = "|" + "|".join("---" for _ in SUMMARY_COLUMNS) + "|"
+    body = ["| " + " | ".join(row) + " |" for row in summary_rows(runs)]
+    return "\n".join([header, rule, *body])

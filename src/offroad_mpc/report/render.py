@@ -1,0 +1,37 @@
+"""Render the figures of ``offroad-mpc run``: one ten-panel figure per run and one overlay."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from offroad_mpc.report.figures import overlay_figure, ten_panel_figure
+
+
+def render_run_figures(results: Sequence, road, scenario, output: Path) -> list[Path]:
+    """Write ``<scheme>.png`` for each run and ``comparison.png``; return the paths."""
+    paths = []
+    indexing = scenario.simulation.road_indexing
+    for result in results:
+        s = result.summary
+        status = "crossed" if s["crossed"] else "did not cross"
+        title = (
+            f"{result.scheme} on {road.name} ({indexing}-indexed): {status}, "
+            f"{s['energy_J']:.1f} J ({s['energy_drawn_J']:.1f} J drawn) in {s['window_s']:g} s"
+        )
+        paths.append(ten_panel_figure(result.signals, title, output / f"{result.scheme}.png", s["crossing_time_s"]))
+    positions = np.linspace(0.0, road.finish_m * 1.1, 400)
+    elevation = (positions, np.asarray(road.elevation_at(positions)))
+    paths.append(
+        overlay_figure(
+            [(r.scheme, r.signals) for r in results],
+            elevation,
+            road.finish_m,
+            scenario.simulation.speed_limit_mps,
+            f"Schemes compared on {road.name} ({indexing}-indexed road)",
+            output / "comparison.png",
+        )
+    )
+    return paths
