@@ -102,12 +102,16 @@ def tune_pid(
     output: Annotated[Path, typer.Option(help="where to write the tuned-gain record")] = Path("results/tuned_pid.json"),
     points_per_decade: Annotated[int, typer.Option(min=1, max=10, help="coarse grid density")] = 1,
     refine_per_decade: Annotated[int, typer.Option(min=1, max=20, help="refinement grid density")] = 4,
+    low: Annotated[float, typer.Option(min=1e-9, help="smallest gain tried")] = 1e-3,
+    high: Annotated[float, typer.Option(min=1e-9, help="largest gain tried")] = 1e4,
     workers: Annotated[int, typer.Option(min=1, max=64, help="worker processes")] = 2,
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
 ) -> None:
     """Reproduce the thesis's log-spaced PID gain search (0.001 .. 10000) with a stated objective."""
     from offroad_mpc.study.pid_tuning import OBJECTIVE, search_gains, write_record
 
+    if high <= low:
+        raise InputError(f"--high = {high:g} must exceed --low = {low:g}")
     scenario = _scenario(config, None, None, None)
     with Progress(
         TextColumn("gain search"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
@@ -120,7 +124,7 @@ def tune_pid(
 
         result = search_gains(
             scenario, points_per_decade=points_per_decade, refine_per_decade=refine_per_decade,
-            workers=workers, progress=report,
+            low=low, high=high, workers=workers, progress=report,
         )
     output.parent.mkdir(parents=True, exist_ok=True)
     write_record(result, scenario, output)
@@ -144,8 +148,8 @@ def main() -> None:
         sys.exit(2)
     except typer.Exit as exit_:
         sys.exit(exit_.exit_code)
-    except typer.Abort:
-        console.print("aborted")
+    except (typer.Abort, KeyboardInterrupt):
+        console.print("interrupted")
         sys.exit(130)
     except Exception as error:  # click usage errors
         import click

@@ -71,6 +71,10 @@ def signals(trajectory: Trajectory) -> dict[str, np.ndarray]:
     }
 
 
+BALANCE_FLOOR_J = 1e-6
+"""Smallest energy throughput the relative residual is divided by [J]."""
+
+
 def energy_balance(trajectory: Trajectory, end_index: int | None = None) -> dict[str, float]:
     """Energy ledger of the run up to ``end_index`` (default: the end), all motors [J].
 
@@ -107,9 +111,11 @@ def energy_balance(trajectory: Trajectory, end_index: int | None = None) -> dict
     }
     explained = sum(value for key, value in terms.items() if key != "electrical_input_J")
     residual = terms["electrical_input_J"] - explained
+    # relative to the energy that flowed (half the sum of all magnitudes: sources = sinks); a
+    # micro-joule floor keeps a robot that hardly moved from dividing rounding noise by zero
     throughput = 0.5 * sum(abs(value) for value in terms.values())
     terms["residual_J"] = residual
-    terms["residual_relative"] = abs(residual) / throughput if throughput > 0 else 0.0
+    terms["residual_relative"] = abs(residual) / max(throughput, BALANCE_FLOOR_J)
     return terms
 
 

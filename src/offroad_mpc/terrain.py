@@ -145,7 +145,8 @@ class Terrain:
             angles.append(angle)
         if not lengths:
             raise InputError("terrain.segments: at least one segment is required")
-        edges = np.concatenate([[0.0], np.cumsum(lengths)])
+        # correctly rounded partial sums, so that 1.2 + 1.5 + 1.1 is the double nearest 3.8
+        edges = np.array([0.0] + [math.fsum(lengths[: k + 1]) for k in range(len(lengths))])
         return cls(name=name, edges_m=edges, slopes_rad=np.radians(angles))
 
     @classmethod

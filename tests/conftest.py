@@ -1,0 +1,21 @@
+import os
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+os.environ.setdefault("COLUMNS", "200")
+
+
+@pytest.fixture(scope="session")
+def params():
+    from offroad_mpc.params import RobotParams
+
+    return RobotParams()
+
+
+@pytest.fixture(scope="session")
+def ditch():
+    from offroad_mpc.terrain import named_terrain
+
+    return named_terrain("ditch")

@@ -1,0 +1,106 @@
+"""The command line end to end: outputs, the summary contract, clean errors with exit status 2."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from offroad_mpc.errors import InputError
+from offroad_mpc.scenario import Scenario
+
+
+def cli(*arguments, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "offroad_mpc.cli", *arguments], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
+
+
+def test_run_writes_summary_time_series_and_figures(tmp_path):
+    result = cli("run", "--output", str(tmp_path), "--scheme", "pid_voltage", "--scheme", "open_loop_voltage")
+    assert result.returncode == 0, result.stderr
+    assert "pid_voltage" in result.stdout and "energy balance residual" in result.stdout
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [run["scheme"] for run in summary["runs"]] == ["pid_voltage", "open_loop_voltage"]
+    assert summary["scenario"]["terrain"]["name"] == "ditch"
+    assert summary["scenario"]["robot"]["mass_kg"] == 5.0
+    for name in ("pid_voltage", "open_loop_voltage"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+        header = (tmp_path / f"{name}.csv").read_text().splitlines()[0].split(",")
+        for column in ("time_s", "slope_deg", "load_torque_Nm", "motor_speed_rad_s", "output_power_per_wheel_W",
+                       "normalized_acceleration", "armature_voltage_V", "armature_current_A", "back_emf_V",
+                       "input_power_per_motor_W", "electromagnetic_torque_Nm", "position_m", "speed_mps", "energy_J"):
+            assert column in header
+    assert (tmp_path / "comparison.png").exists()
+
+
+def test_run_with_config_terrain_and_time_indexing(tmp_path):
+    config = tmp_path / "scenario.toml"
+    config.write_text('[robot]\nmass_kg = 6.0\n[simulation]\nduration_s = 4.0\n[schemes.open_loop_voltage]\nvoltage_V = 3.0\n')
+    result = cli("run", "--config", str(config), "--terrain", "ditch:-30,10", "--road-indexing", "time",
+                 "--scheme", "open_loop_voltage", "--output", str(tmp_path / "out"), "--quiet", "--no-figures")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == ""
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["scenario"]["robot"]["mass_kg"] == 6.0
+    assert summary["scenario"]["simulation"]["road_indexing"] == "time"
+    assert summary["scenario"]["terrain"]["segments"][1]["slope_deg"] == pytest.approx(-30.0)
+    assert summary["runs"][0]["controller"]["command_V"] == 3.0
+
+
+@pytest.mark.parametrize(
+    "toml, needle",
+    [
+        ("[robot]\nmass_kg = -5\n", "robot.mass_kg = -5 is invalid"),
+        ("[robot]\ngearbox_efficiency = 1.5\n", "allowed range (0, 1]"),
+        ("[robot]\nmasss = 5\n", "robot.masss: unknown field"),
+        ("[simulation]\nduration_s = 0\n", "simulation.duration_s"),
+        ("[terrain]\nname = 'moon'\n", "unknown"),
+        ("[schemes.pid_voltage]\nkp = -1\n", "schemes.pid_voltage.kp"),
+        ("robot = [\n", "not valid TOML"),
+    ],
+)
+def test_bad_scenarios_exit_2_with_one_line(tmp_path, toml, needle):
+    config = tmp_path / "bad.toml"
+    config.write_text(toml)
+    result = cli("run", "--config", str(config), "--output", str(tmp_path / "out"), "-q", "--no-figures")
+    assert result.returncode == 2
+    assert needle in result.stderr
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "arguments, needle",
+    [
+        (("--scheme", "fuzzy"), "unknown"),
+        (("--terrain", "nowhere.csv"), "cannot read"),
+        (("--duration", "-3"), "duration_s"),
+        (("--config", "missing.toml"), "cannot read"),
+    ],
+)
+def test_bad_arguments_exit_2(tmp_path, arguments, needle):
+    result = cli("run", *arguments, "--output", str(tmp_path), "-q", "--no-figures", cwd=tmp_path)
+    assert result.returncode == 2
+    assert needle in result.stderr and "Traceback" not in result.stderr
+
+
+def test_tune_pid_small_grid(tmp_path):
+    out = tmp_path / "tuned.json"
+    result = cli("tune-pid", "--low", "0.1", "--high", "10", "--refine-per-decade", "2", "--workers", "2",
+                 "--output", str(out), "-q")
+    assert result.returncode == 0, result.stderr
+    record = json.loads(out.read_text())
+    assert record["evaluated_candidates"] >= 27
+    assert set(record["gains"]) == {"kp", "ki", "kd"}
+    assert "IAE" in record["objective"]
+
+
+def test_scenario_file_resolves_csv_relative_to_itself(tmp_path):
+    (tmp_path / "hill.csv").write_text("0,0\n1,0\n2,0.2\n3,0.2\n")
+    (tmp_path / "s.toml").write_text('[terrain]\ncsv = "hill.csv"\n')
+    terrain = Scenario.load(tmp_path / "s.toml").build_terrain()
+    assert terrain.finish_m == pytest.approx(2 + (1 + 0.04) ** 0.5)
+    (tmp_path / "two.toml").write_text('[terrain]\nname = "ditch"\ncsv = "hill.csv"\n')
+    with pytest.raises(InputError, match="only one of"):
+        Scenario.load(tmp_path / "two.toml")

@@ -1,0 +1,203 @@
+"""The plant against closed forms, a tight-tolerance reference integrator, and its energy ledger.
+
+Closed forms are derived by hand from design brief section 2 (thesis 2-1, 2-2, 2-6 with the
+vehicle inertia folded into J_eff and the power-flow gearbox rule); they are computed here
+independently of the plant code.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from offroad_mpc.controllers import ConstantCommand, SpeedPID
+from offroad_mpc.metrics import energy_balance, signals, summarize
+from offroad_mpc.params import RobotParams
+from offroad_mpc.plant import Converter, Plant
+from offroad_mpc.reference import integrate_fast, integrate_reference
+from offroad_mpc.simulate import simulate
+from offroad_mpc.terrain import Terrain
+
+G = 9.81
+
+
+def constant(params, terrain, value, duration, converter=Converter.VOLTAGE):
+    trajectory = simulate(Plant(params, terrain), ConstantCommand("c", converter, value), duration)
+    return trajectory, signals(trajectory)
+
+
+def stall_gradeability_deg(p: RobotParams, voltage: float) -> float:
+    """Slope at which the stall torque at ``voltage`` equals the uphill load (motor drives wheel)."""
+    stall_current = voltage * (1 - p.brush_drop_fraction) / p.armature_resistance_ohm
+    wheel_torque = p.torque_constant_Nm_per_A * stall_current * p.gear_ratio * p.gearbox_efficiency
+    ratio = wheel_torque / (p.mass_kg * G * p.wheel_radius_m / 2)
+    # sin a + f cos a = ratio  ->  a = asin(ratio / sqrt(1 + f^2)) - atan(f)
+    f = p.rolling_resistance
+    return math.degrees(math.asin(ratio / math.sqrt(1 + f * f)) - math.atan(f))
+
+
+def test_stall_gradeability_closed_form_matches_the_brief(params):
+    # design brief section 2: about 12.33 deg without brush drop, 12.05 deg with it
+    assert stall_gradeability_deg(params.replace(brush_drop_fraction=0.0), 4.3) == pytest.approx(12.33, abs=0.01)
+    assert stall_gradeability_deg(params, 4.3) == pytest.approx(12.05, abs=0.01)
+
+
+@pytest.mark.parametrize("brush", [0.02, 0.0])
+def test_plant_climbs_below_and_stalls_above_gradeability(params, brush):
+    p = params.replace(brush_drop_fraction=brush)
+    limit = stall_gradeability_deg(p, 4.3)
+    for slope, climbs in ((limit - 0.2, True), (limit + 0.2, False)):
+        trajectory, sig = constant(p, Terrain.from_segments([(20.0, slope)]), 4.3, 8.0)
+        summary = summarize(trajectory)
+        assert summary["stalled"] is (not climbs), slope
+
+
+def test_steady_climbing_speed_matches_the_static_motor_curve(params):
+    # 11 deg at 4.3 V: load torque T = (G r/2)(f cos a + sin a)/(i eta); V(1 - 0.02) = R I + K w,
+    # K I = T + b w  ->  w = (V (1 - 0.02) - R T / K) / (K + R b / K)
+    p = params
+    a = math.radians(11.0)
+    torque = p.mass_kg * G * p.wheel_radius_m / 2 * (p.rolling_resistance * math.cos(a) + math.sin(a)) / (p.gear_ratio * p.gearbox_efficiency)
+    k, r, b = p.torque_constant_Nm_per_A, p.armature_resistance_ohm, p.damping_Nm_s_per_rad
+    expected = (4.3 * 0.98 - r * torque / k) / (k + r * b / k)
+    _, sig = constant(p, Terrain.from_segments([(50.0, 11.0)]), 4.3, 6.0)
+    assert sig["motor_speed_rad_s"][-1] == pytest.approx(expected, rel=2e-3)
+
+
+def test_no_load_speed_at_4_3_V(params):
+    # f = 0 on a flat road: T_mech = 0, so K I = b w (I is inside the 0.05 A brush band):
+    # V - 0.02 V (I / 0.05) - R I - K w = 0  ->  w = V / (K + (R + 0.02 V / 0.05) b / K)
+    p = params.replace(rolling_resistance=0.0)
+    k, r, b = p.torque_constant_Nm_per_A, p.armature_resistance_ohm, p.damping_Nm_s_per_rad
+    expected = 4.3 / (k + (r + 0.02 * 4.3 / 0.05) * b / k)
+    _, sig = constant(p, Terrain.from_segments([(1000.0, 0.0)]), 4.3, 25.0)
+    assert sig["motor_speed_rad_s"][-1] == pytest.approx(expected, rel=1e-3)
+    assert sig["armature_current_A"][-1] == pytest.approx(b * expected / k, rel=1e-2)
+
+
+def test_stall_current_at_4_3_V(params):
+    # w = 0: I = V (1 - 0.02) / R = 2.809 A
+    trajectory, sig = constant(params, Terrain.from_segments([(10.0, 13.0)]), 4.3, 3.0)
+    assert summarize(trajectory)["stalled"]
+    assert sig["armature_current_A"][-1] == pytest.approx(4.3 * 0.98 / 1.5, rel=1e-3)
+
+
+def test_terminal_speed_on_47_deg_at_minus_4_3_V(params):
+    # downhill, the wheel drives the motor: T_mech = T_w eta / i < 0, I < 0 so the brush drop is
+    # +0.02 |V|: -V(1 - 0.02) - R I - K w = 0 with K I = T_mech + b w
+    p = params
+    a = math.radians(-47.0)
+    torque = p.mass_kg * G * p.wheel_radius_m / 2 * (p.rolling_resistance * math.cos(a) + math.sin(a)) * p.gearbox_efficiency / p.gear_ratio
+    k, r, b = p.torque_constant_Nm_per_A, p.armature_resistance_ohm, p.damping_Nm_s_per_rad
+    w = (-4.3 * 0.98 - r * torque / k) / (k + r * b / k)
+    expected = w * p.wheel_radius_m / p.gear_ratio
+    assert expected == pytest.approx(2.25, abs=0.05)  # the brief: "about 2.25 m/s"
+    _, sig = constant(p, Terrain.from_segments([(100.0, -47.0)]), -4.3, 8.0)
+    assert sig["speed_mps"][-1] == pytest.approx(expected, rel=1e-3)
+
+
+def test_level_road_current_at_rated_speed(params):
+    # T_mech = (G r / 2) f / (i eta); I = (T_mech + b w) / K = about 0.25 A
+    p = params
+
+    def level_current(w):
+        rolling = p.mass_kg * G * p.wheel_radius_m / 2 * p.rolling_resistance / (p.gear_ratio * p.gearbox_efficiency)
+        return (rolling + p.damping_Nm_s_per_rad * w) / p.torque_constant_Nm_per_A
+
+    assert level_current(p.rated_motor_speed_rad_s) == pytest.approx(0.25, abs=0.01)
+    # the thesis PID (no anti-windup) winds up while accelerating and settles slowly (Ki = 0.7)
+    pid = SpeedPID("pid", Converter.VOLTAGE, 10, 0.7, 0.09, p.rated_motor_speed_rad_s)
+    trajectory = simulate(Plant(p, Terrain.from_segments([(100.0, 0.0)])), pid, 8.0)
+    sig = signals(trajectory)
+    w = sig["motor_speed_rad_s"][-1]
+    assert w == pytest.approx(p.rated_motor_speed_rad_s, rel=1e-2)
+    assert sig["armature_current_A"][-1] == pytest.approx(level_current(w), rel=2e-3)
+
+
+def test_current_converter_tracks_its_reference_and_reports_voltage_saturation(params):
+    terrain = Terrain.from_segments([(100.0, 0.0)])
+    trajectory, sig = constant(params, terrain, 1.0, 0.5, Converter.CURRENT)
+    assert sig["armature_current_A"][-1] == pytest.approx(1.0, abs=1e-3)
+    assert trajectory.column("saturated")[-1] == 0.0
+    # 1 A accelerates the robot until the back-emf needs more than 4.3 V: the converter saturates
+    trajectory, sig = constant(params, terrain, 1.0, 12.0, Converter.CURRENT)
+    assert trajectory.column("saturated")[-1] == 1.0
+    assert abs(sig["armature_voltage_V"][-1]) == pytest.approx(4.3)
+    assert sig["armature_current_A"][-1] < 1.0
+
+
+def test_gearbox_and_rolling_losses_are_never_negative(params):
+    plant = Plant(params, Terrain.from_segments([(10.0, 0.0)]))
+    for slope in np.radians([-47, -13, -1, 0, 1, 13, 30]):
+        for w in np.linspace(-300, 300, 121):
+            state = np.array([1.0, w, 0.0])
+            plant_slope = Plant(params, Terrain.from_segments([(10.0, math.degrees(slope))]))
+            terms = plant_slope.power_terms(0.0, state, 0.0)
+            assert terms[5] >= -1e-15 and terms[6] >= -1e-15  # gearbox, rolling
+
+
+def test_load_torque_is_continuous_through_standstill(params):
+    # a jump would leave the largest step between neighbouring samples unchanged under
+    # refinement; a continuous (Lipschitz) torque halves it when the spacing halves
+    plant = Plant(params, Terrain.from_segments([(10.0, 13.0)]))
+    steps = []
+    for count in (2001, 4001):
+        speeds = np.linspace(-1.0, 1.0, count)
+        steps.append(np.max(np.abs(np.diff(plant.load_torque(np.radians(13.0), speeds)))))
+    assert steps[1] == pytest.approx(steps[0] / 2, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    "name, terrain, voltage, duration",
+    [
+        # crosses all four slope edges of the ditch at full voltage
+        ("ditch-open-loop", Terrain.ditch(), lambda k: 4.3, 3.0),
+        # a voltage that reverses and saturates: stiff current transients every 20 ms
+        ("chattering", Terrain.from_segments([(1.0, 0.0), (5.0, 8.0)]),
+         lambda k: 6.0 * math.sin(0.37 * k) * (1 if (k // 7) % 2 else -1), 2.0),
+    ],
+)
+def test_integrator_agrees_with_radau_rtol_1e8_on_energy(params, name, terrain, voltage, duration):
+    plant = Plant(params, terrain)
+    periods = int(round(duration / 0.02))
+    fast_state, fast = integrate_fast(plant, voltage, 0.02, periods)
+    ref_state, ref = integrate_reference(plant, voltage, 0.02, periods)
+    # electrical input and each loss within 0.1 % (of the larger of the term and 1 % of the input)
+    scale = max(abs(ref[0]), 1e-9)
+    for k in range(len(ref)):
+        assert abs(fast[k] - ref[k]) <= 1e-3 * max(abs(ref[k]), 0.01 * scale), (name, k, fast[k], ref[k])
+    assert fast_state == pytest.approx(ref_state, rel=1e-4, abs=1e-4)
+
+
+@pytest.mark.parametrize("indexing", ["position", "time"])
+def test_energy_balance_closes_for_every_classical_scheme(params, ditch, indexing):
+    controllers = [
+        ConstantCommand("v", Converter.VOLTAGE, 4.3),
+        ConstantCommand("i", Converter.CURRENT, 0.135),
+        SpeedPID("pid", Converter.VOLTAGE, 10, 0.7, 0.09, params.rated_motor_speed_rad_s),
+        SpeedPID("p", Converter.CURRENT, 1, 0, 0, params.rated_motor_speed_rad_s, output_limit=8.0, derivative_filter=None),
+    ]
+    plant = Plant(params, ditch, road_indexing=indexing, nominal_speed_mps=4.3 / 14)
+    for controller in controllers:
+        balance = energy_balance(simulate(plant, controller, 14.0))
+        assert balance["residual_relative"] <= 5e-3  # the issue's bound
+        assert balance["residual_relative"] <= 1e-4  # what the integrator actually achieves
+        for key in ("copper_loss_J", "brush_loss_J", "damping_loss_J", "gearbox_loss_J", "rolling_loss_J"):
+            assert balance[key] >= 0.0
+
+
+def test_grade_work_equals_potential_energy_on_the_position_indexed_road(params, ditch):
+    trajectory, _ = constant(params, ditch, 4.3, 4.0)
+    grade = params.motor_count * trajectory.column("grade_work_J")[-1]
+    potential = params.mass_kg * G * ditch.elevation_at(trajectory.column("position_m")[-1])
+    assert grade == pytest.approx(potential, rel=1e-5)
+
+
+def test_time_indexed_road_follows_time_not_position(params, ditch):
+    plant = Plant(params, ditch, road_indexing="time", nominal_speed_mps=0.5)
+    trajectory = simulate(plant, ConstantCommand("i", Converter.CURRENT, 0.0), 6.0)
+    t = trajectory.time_s
+    slope = np.degrees(trajectory.column("slope_rad"))
+    # 1.2 m of level at 0.5 m/s: the downhill begins at 2.4 s wherever the robot is
+    assert np.all(slope[(t > 0.1) & (t < 2.39)] == 0.0)
+    assert np.allclose(slope[(t > 2.41) & (t < 5.39)], -47.0)

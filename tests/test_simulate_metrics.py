@@ -1,0 +1,126 @@
+"""Simulator and metrics: the summary contract, crossing, stall, window, random robustness."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from offroad_mpc.controllers import ConstantCommand
+from offroad_mpc.controllers.base import Controller
+from offroad_mpc.errors import InputError
+from offroad_mpc.metrics import MetricSettings, energy_balance, summarize
+from offroad_mpc.params import RobotParams
+from offroad_mpc.plant import Converter, Plant
+from offroad_mpc.runner import run_schemes
+from offroad_mpc.scenario import Scenario
+from offroad_mpc.simulate import ControllerError, simulate
+from offroad_mpc.terrain import Terrain
+
+CONTRACT = {
+    "scheme", "manipulated_variable", "crossed", "crossing_time_s", "energy_J", "energy_drawn_J",
+    "energy_to_cross_J", "energy_drawn_to_cross_J", "peak_power_W", "max_speed_mps", "final_position_m",
+    "saturation_time_s", "stalled", "practicable", "energy_balance_residual",
+}
+
+
+@pytest.fixture(scope="module")
+def default_runs():
+    return {r.scheme: r for r in run_schemes(Scenario())}
+
+
+def test_summary_contract_for_every_scheme(default_runs):
+    assert set(default_runs) == {"open_loop_voltage", "open_loop_current", "pid_voltage", "pid_voltage_tuned", "p_current"}
+    for result in default_runs.values():
+        summary = result.summary
+        assert CONTRACT <= set(summary)
+        assert summary["manipulated_variable"] in ("voltage", "current")
+        assert summary["energy_balance_residual"] <= 5e-3
+        if summary["crossed"]:
+            assert 0 < summary["crossing_time_s"] <= 14.0
+            assert summary["energy_drawn_to_cross_J"] <= summary["energy_drawn_J"] + 1e-9
+        else:
+            assert summary["crossing_time_s"] is None and summary["energy_to_cross_J"] is None
+        assert summary["energy_drawn_J"] >= summary["energy_J"] - 1e-9
+
+
+def test_physical_ditch_outcomes(default_runs):
+    """What happens on the position-indexed ditch with Table 2-1 (see README, results)."""
+    runs = {name: r.summary for name, r in default_runs.items()}
+    # full voltage keeps the momentum of the 1.1 m drop and crosses, far too fast to be practicable
+    assert runs["open_loop_voltage"]["crossed"] and runs["open_loop_voltage"]["max_speed_mps"] > 3.0
+    # 135 mA is below the 0.25 A the level road needs: the robot never starts
+    assert runs["open_loop_current"]["stalled"] and runs["open_loop_current"]["final_position_m"] < 0.05
+    # the thesis's speed loops brake to rated speed on the 13 deg side, beyond the 12.05 deg
+    # gradeability, and stall there
+    for name in ("pid_voltage", "p_current"):
+        assert not runs[name]["crossed"] and runs[name]["stalled"]
+        assert 2.7 < runs[name]["final_position_m"] < 3.8
+    assert runs["pid_voltage_tuned"]["practicable"]
+
+
+def test_crossing_time_and_energy_are_interpolated_at_the_finish(default_runs):
+    result = default_runs["open_loop_voltage"]
+    t, x = result.signals["time_s"], result.signals["position_m"]
+    crossing = result.summary["crossing_time_s"]
+    assert np.interp(crossing, t, x) == pytest.approx(4.3, abs=1e-6)
+    assert result.summary["energy_to_cross_J"] == pytest.approx(np.interp(crossing, t, result.signals["energy_J"]))
+
+
+def test_stall_needs_half_a_second_below_one_percent_of_rated(params):
+    flat = Terrain.from_segments([(100.0, 0.0)])
+    trajectory = simulate(Plant(params, flat), ConstantCommand("c", Converter.VOLTAGE, 0.0), 2.0)
+    assert summarize(trajectory)["stalled"]
+    assert not summarize(trajectory, MetricSettings(stall_duration_s=2.5))["stalled"]
+
+
+def test_window_limits_the_energy(params, ditch):
+    trajectory = simulate(Plant(params, ditch), ConstantCommand("c", Converter.VOLTAGE, 4.3), 4.0)
+    full = summarize(trajectory, MetricSettings(window_s=4.0))
+    short = summarize(trajectory, MetricSettings(window_s=1.0))
+    assert short["window_s"] == pytest.approx(1.0)
+    assert short["energy_drawn_J"] < full["energy_drawn_J"]
+    assert not short["crossed"] and full["crossed"]
+
+
+class Broken(Controller):
+    name = "broken"
+
+    def step(self, measurement, preview):
+        return float("nan")
+
+
+def test_nan_command_is_an_error_not_a_result(params, ditch):
+    with pytest.raises(ControllerError, match="non-finite"):
+        simulate(Plant(params, ditch), Broken(), 1.0)
+
+
+def test_duration_must_fit_the_period(params, ditch):
+    with pytest.raises(InputError, match="whole number"):
+        simulate(Plant(params, ditch), ConstantCommand("c", Converter.VOLTAGE, 1.0, period_s=0.02), 1.01)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    mass=st.floats(0.5, 50.0),
+    resistance=st.floats(0.2, 10.0),
+    inductance=st.floats(1e-4, 5e-3),
+    friction=st.floats(0.0, 0.3),
+    efficiency=st.floats(0.3, 1.0),
+    segments=st.lists(st.tuples(st.floats(0.05, 3.0), st.floats(-60.0, 60.0)), min_size=1, max_size=5),
+    command=st.floats(-10.0, 10.0),
+    current_mode=st.booleans(),
+)
+def test_random_valid_robots_and_terrains_never_produce_nan(mass, resistance, inductance, friction, efficiency, segments, command, current_mode):
+    params = RobotParams.create(mass_kg=mass, armature_resistance_ohm=resistance, armature_inductance_H=inductance,
+                                rolling_resistance=friction, gearbox_efficiency=efficiency)
+    terrain = Terrain.from_segments(segments)
+    converter = Converter.CURRENT if current_mode else Converter.VOLTAGE
+    trajectory = simulate(Plant(params, terrain), ConstantCommand("c", converter, command), 1.0)
+    assert np.all(np.isfinite(trajectory.log))
+    summary = summarize(trajectory)
+    for key, value in summary.items():
+        if isinstance(value, float):
+            assert math.isfinite(value), key
+    assert energy_balance(trajectory)["residual_relative"] <= 5e-3
