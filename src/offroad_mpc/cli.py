@@ -85,7 +85,10 @@ def run(
     if not quiet:
         table = Table(title=f"{road.describe()} — {scenario.simulation.road_indexing}-indexed road, window {scenario.simulation.window:g} s")
         for _, label in SUMMARY_COLUMNS:
-            table.add_column(label, justify="right" if label not in ("scheme", "MV") else "left")
+            if label == "scheme":
+                table.add_column(label, justify="left", no_wrap=True, min_width=17)
+            else:
+                table.add_column(label, justify="left" if label == "MV" else "right")
         for row in summary_rows(summaries):
             table.add_row(*row)
         stdout.print(table)
