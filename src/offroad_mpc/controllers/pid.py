@@ -16,10 +16,14 @@ import numpy as np
 
 from offroad_mpc.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.errors import InputError
+from offroad_mpc.lti import discrete_pid_coefficients
 from offroad_mpc.plant import Converter
 
 Integrator = Literal["forward_euler", "backward_euler", "trapezoidal"]
 AntiWindup = Literal["none", "clamping", "back_calculation"]
+
+
+__all__ = ["AntiWindup", "Integrator", "SpeedPID", "discrete_pid_coefficients"]
 
 
 class SpeedPID(Controller):
@@ -141,16 +145,3 @@ class SpeedPID(Controller):
             "anti_windup": self.anti_windup,
         }
 
-
-def discrete_pid_coefficients(kp: float, ki: float, kd: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Numerator and denominator (in z, descending powers) of the thesis's discrete PID (5-6).
-
-    ``G(z) = ((Kpz + Kiz + Kdz) z^2 - (Kpz + 2 Kdz) z + Kdz) / (z^2 - z)`` with
-    ``Kpz = Kp - Ki T / 2``, ``Kiz = Ki T``, ``Kdz = Kd / T``. (The thesis prints the leading
-    coefficient as ``Kpz + Kpz + Kdz``; the velocity form of the trapezoidal PID gives
-    ``Kpz + Kiz + Kdz``.)
-    """
-    kpz = kp - ki * period_s / 2.0
-    kiz = ki * period_s
-    kdz = kd / period_s
-    return np.array([kpz + kiz + kdz, -(kpz + 2.0 * kdz), kdz]), np.array([1.0, -1.0, 0.0])
