@@ -41,7 +41,7 @@ class StateSpace:
         if C.shape[1] != n:
             C = C.reshape(-1, n)
         D = np.asarray(self.D, dtype=float)
-        D = np.zeros((C.shape[0], B.shape[1])) if D.size == 1 and float(D) == 0.0 else D.reshape(C.shape[0], B.shape[1])
+        D = np.zeros((C.shape[0], B.shape[1])) if D.size == 1 and float(D.ravel()[0]) == 0.0 else D.reshape(C.shape[0], B.shape[1])
         if A.shape != (n, n):
             raise InputError(f"state-space A must be square, got shape {A.shape}")
         for name, matrix in (("A", A), ("B", B), ("C", C), ("D", D)):

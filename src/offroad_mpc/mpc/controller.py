@@ -100,7 +100,6 @@ class StepInfo:
     iterations: int
     solve_time_s: float
     slack: float
-    active_constraints: list[tuple[str, int, int]]
     fallback: bool
     unconstrained: bool
     state_estimate: np.ndarray
@@ -111,6 +110,23 @@ class StepInfo:
     _target: np.ndarray = field(repr=False, default=None)
     _previous_input: np.ndarray = field(repr=False, default=None)
     _prediction: Prediction = field(repr=False, default=None)
+    _result: QPResult | None = field(repr=False, default=None)
+
+    @property
+    def active_constraints(self) -> list[tuple[str, int, int]]:
+        """Active constraints as ``(kind, step, signal)``: ``u_bound``, ``du_max``, ``y_min``, ..."""
+        c, result = self._controller, self._result
+        if result is None or not result.success:
+            return []
+        active = [c._row_labels[k] for k in result.active_rows]
+        nu = c.model.nu
+        for k in result.active_bounds:
+            if k < c._nz:
+                block, j = divmod(int(k), nu)
+                active.append(("u_bound", int(c._starts[block]), j))
+            else:
+                active.append(("slack", 0, 0))
+        return active
 
     @property
     def predicted_inputs(self) -> np.ndarray:
@@ -449,6 +465,7 @@ class MPCController:
         self._z_upper = upper
         self._has_free_rows = bool(np.any(self._row_free_index >= 0))
         self._up_rows = np.flatnonzero(self._row_up_index >= 0)
+        self._up_sides = np.array([1.0 if labels[k][0] == "du_max" else -1.0 for k in self._up_rows])
         self._free_rows = np.flatnonzero(self._row_free_index >= 0)
         # warm start: constraint k at step i takes the previous solution's constraint at step i+1
         self._shift = self._shift_map(labels, block_of_step)
@@ -550,8 +567,7 @@ class MPCController:
                 free += self._Sv_c @ preview.ravel()
             b[self._free_rows] += self._row_free_sign[self._free_rows] * free[self._row_free_index[self._free_rows]]
         if len(self._up_rows):
-            sides = np.where(np.array([self._row_labels[k][0] for k in self._up_rows]) == "du_max", 1.0, -1.0)
-            b[self._up_rows] += sides * self._u_prev[self._row_up_index[self._up_rows]]
+            b[self._up_rows] += self._up_sides * self._u_prev[self._row_up_index[self._up_rows]]
         # --- unconstrained (DMC) solution first
         nz = self._nz
         z_free = -(self._H_inverse @ f)
@@ -576,13 +592,6 @@ class MPCController:
         if fallback:
             move = self._clip(move)
         slack = float(decision[nz]) if self._soft else 0.0
-        active: list[tuple[str, int, int]] = []
-        if result is not None and result.success:
-            active = [self._row_labels[k] for k in result.active_rows]
-            for k in result.active_bounds:
-                if k < nz:
-                    block, j = divmod(int(k), nu)
-                    active.append(("u_bound", int(self._starts[block]), j))
         info = StepInfo(
             move=move,
             status="fallback: " + (result.status if result else "no solution") if fallback else ("unconstrained" if unconstrained else result.status),
@@ -590,7 +599,6 @@ class MPCController:
             iterations=0 if result is None else result.iterations,
             solve_time_s=time.perf_counter() - started,
             slack=slack,
-            active_constraints=active,
             fallback=fallback,
             unconstrained=unconstrained,
             state_estimate=x,
@@ -601,6 +609,7 @@ class MPCController:
             _target=targets,
             _previous_input=self._u_prev.copy(),
             _prediction=self._prediction,
+            _result=result,
         )
         # --- advance the estimator: x(k+1|k)
         self._x = self.dist.A @ x + self.dist.B_mv @ move + (self.dist.B_md @ preview[0] if model.nv else 0.0)

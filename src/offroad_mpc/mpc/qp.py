@@ -16,8 +16,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# DAQP's constraint state bits (daqp/include/constants.h): ACTIVE 1, LOWER 2 (the lower bound
+# is the active side), IMMUTABLE 4, SOFT 8, BINARY 16
 ACTIVE = 1
-UPPER = 2
+LOWER = 2
 
 
 @dataclass
@@ -60,12 +62,19 @@ class DAQPSolver(QPSolver):
 
     name = "daqp"
 
-    def __init__(self, primal_tolerance: float = 1e-9, iteration_limit: int = 5000) -> None:
+    def __init__(self, primal_tolerance: float = 1e-9, iteration_limit: int = 5000, warm_start: str = "reuse") -> None:
         import daqp
 
+        if warm_start not in ("reuse", "shift", "cold"):
+            raise ValueError("warm_start must be 'reuse', 'shift' or 'cold'")
         self._daqp = daqp
         self.primal_tolerance = primal_tolerance
         self.iteration_limit = iteration_limit
+        # "reuse": keep DAQP's working set and factorisation from the previous step (measured
+        # fastest on the thesis MPC-V problem: 4 iterations, no refactorisation); "shift": restart
+        # from the previous active set shifted one step (1 iteration, but DAQP refactorises the
+        # ~170 active constraints); "cold": empty working set
+        self.warm_start = warm_start
         self._model = None
         self._sense: np.ndarray | None = None
 
@@ -108,14 +117,17 @@ class DAQPSolver(QPSolver):
         z = np.asarray(scaled) * self._scale
         elapsed = time.perf_counter() - started
         lam = np.asarray(info["lam"])
-        active = np.flatnonzero(np.abs(lam) > 0)
-        # warm start for the next step: the active set, shifted one step along the horizon
-        sense = np.zeros(len(lam), dtype=np.int32)
-        sense[active] = ACTIVE
-        sense[active[lam[active] > 0]] |= UPPER
-        if shift is not None:
-            sense = sense[shift].copy()
-        self._sense = sense
+        active = np.flatnonzero(lam)
+        if self.warm_start == "shift":
+            # the active set, shifted one step along the horizon
+            sense = np.zeros(len(lam), dtype=np.int32)
+            sense[active] = ACTIVE
+            sense[active[lam[active] < 0]] |= LOWER
+            self._sense = sense[shift].copy() if shift is not None else sense
+        elif self.warm_start == "cold":
+            self._sense = np.zeros(len(lam), dtype=np.int32)
+        else:
+            self._sense = None
         success = flag >= 1
         status = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
                   -4: "iteration limit", -5: "not convex", -6: "initial point infeasible"}.get(int(flag), f"flag {flag}")

@@ -1,0 +1,273 @@
+"""The MPC engine against published examples, an independent CVXPY formulation and closed forms."""
+
+import numpy as np
+import pytest
+
+from offroad_mpc.errors import InputError
+from offroad_mpc.lti import StateSpace
+from offroad_mpc.mpc import Constraints, MPCController, MPCModel, Weights
+from offroad_mpc.mpc.qp import DAQPSolver
+from offroad_mpc.mpc.reference import solve_reference
+
+
+def test_mpt3_regulation_example():
+    # python-control control/tests/optimal_test.py::test_finite_horizon_simple, source
+    # https://www.mpt3.org/UI/RegulationProblem: x+ = [[1, 1], [0, 1]] x + [1, 0.5] u,
+    # |x| <= 5, |u| <= 1, Q = I, R = 1, 5 time points, terminal cost Q: u = [-1, -1, 0.1393,
+    # 0.3361, 0] and cost 32.4898 (the cost includes x0' Q x0 = 16)
+    model = MPCModel.create(StateSpace([[1, 1], [0, 1]], [[1], [0.5]], np.eye(2), np.zeros((2, 1)), dt=1.0))
+    for solver in ("daqp", "osqp"):
+        controller = MPCController(
+            model, prediction_horizon=4, control_horizon=4,
+            weights=Weights(outputs=1.0, inputs=1.0, input_rates=0.0),
+            constraints=Constraints(u_min=-1, u_max=1, y_min=-5, y_max=5, y_min_ecr=0, y_max_ecr=0),
+            estimator="none", solver=solver,
+        )
+        move, info = controller.step(state=[4.0, 0.0])
+        np.testing.assert_almost_equal(info.predicted_inputs.ravel(), [-1, -1, 0.1393, 0.3361], decimal=4)
+        assert info.cost + 16.0 == pytest.approx(32.4898, rel=1e-5)
+        assert ("u_bound", 0, 0) in info.active_constraints
+
+
+def dc_servomotor():
+    # ../shared/references/matlab-dc-servomotor.md (MATLAB MPC Toolbox example, mpcmotormodel)
+    length, d, shear, JM, BM, R, KT, gear = 1.0, 0.02, 81.5e9, 0.5, 0.1, 20.0, 10.0, 20.0
+    k_theta = shear * (np.pi / 32) * d**4 / length
+    J_shaft = 7850 * np.pi * (d / 2) ** 2 * length * (d / 2) ** 2 / 2
+    JL, BL = 50 * JM + J_shaft, 25.0
+    A = np.array([
+        [0, 1, 0, 0],
+        [-k_theta / JL, -BL / JL, k_theta / (gear * JL), 0],
+        [0, 0, 0, 1],
+        [k_theta / (JM * gear), 0, -k_theta / (JM * gear**2), -(BM + KT**2 / R) / JM],
+    ])
+    B = np.array([[0], [0], [0], [KT / (R * JM)]])
+    C = np.array([[1, 0, 0, 0], [k_theta, 0, -k_theta / gear, 0]])
+    return StateSpace(A, B, C, np.zeros((2, 1))), 50e6 * np.pi * d**3 / 16
+
+
+def test_matlab_dc_servomotor_with_constraint_on_unmeasured_output():
+    plant, tau = dc_servomotor()
+    assert tau == pytest.approx(78.54, abs=0.01)
+    poles = np.sort_complex(plant.poles())
+    # documented open-loop poles: about 0; -0.705 +- 7.31i; -9.79
+    assert np.allclose(poles, np.sort_complex([-9.79, -0.705 + 7.31j, -0.705 - 7.31j, 0.0]), atol=0.01)
+    model = MPCModel.create(plant, sample_time=0.1, measured_outputs=[0])
+    y_min = np.full((4, 2), -np.inf)
+    y_max = np.full((4, 2), np.inf)
+    y_min[:3, 1], y_max[:3, 1] = -tau, tau  # torque bounds on the first 3 prediction steps only
+    controller = MPCController(
+        model, prediction_horizon=10, control_horizon=2,
+        weights=Weights(outputs=[0.1, 0.0], inputs=0.0, input_rates=0.1),
+        constraints=Constraints(u_min=-220, u_max=220, y_min=y_min, y_max=y_max),
+        scale_factors={"mv": 440.0, "ov": [2 * np.pi, 2 * tau]},
+    )
+    discrete = model.system
+    x = np.zeros(4)
+    angles, torques, voltages = [], [], []
+    for _ in range(80):  # 8 s
+        y = discrete.C @ x
+        u, info = controller.step(measured_outputs=[y[0]], reference=[np.pi, 0.0])
+        assert not info.fallback
+        angles.append(y[0])
+        torques.append(y[1])
+        voltages.append(u[0])
+        x = discrete.A @ x + discrete.B @ u
+    assert max(np.abs(voltages)) <= 220 + 1e-9
+    assert max(np.abs(voltages)) == pytest.approx(220.0)  # the voltage limit is reached
+    # the torque bound (soft, ECR 1, rho 1e5) holds up to the relaxation the slack allows
+    assert max(np.abs(torques)) <= tau * (1 + 1e-6)
+    assert angles[-1] == pytest.approx(np.pi, abs=2e-3)
+    # without the torque bound the same controller twists the shaft far beyond tau: the bound is
+    # what shapes the response
+    free = MPCController(
+        model, prediction_horizon=10, control_horizon=2,
+        weights=Weights(outputs=[0.1, 0.0], inputs=0.0, input_rates=0.1),
+        constraints=Constraints(u_min=-220, u_max=220), scale_factors={"mv": 440.0, "ov": [2 * np.pi, 2 * tau]},
+    )
+    x = np.zeros(4)
+    free_torques = []
+    for _ in range(80):
+        y = discrete.C @ x
+        u, _ = free.step(measured_outputs=[y[0]], reference=[np.pi, 0.0])
+        free_torques.append(y[1])
+        x = discrete.A @ x + discrete.B @ u
+    assert max(np.abs(free_torques)) > 1.5 * tau
+
+
+def random_problem(seed: int):
+    rng = np.random.default_rng(seed)
+    n, nu, nv, ny = 3, 2, 1, 2
+    A = rng.normal(size=(n, n))
+    A *= 0.97 / max(abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(n, nu + nv))
+    C = rng.normal(size=(ny, n))
+    D = np.zeros((ny, nu + nv))
+    D[:, nu:] = rng.normal(size=(ny, nv)) * 0.3
+    model = MPCModel.create(StateSpace(A, B, C, D, dt=0.1), measured_disturbances=[2])
+    p = 8
+    horizon = [2, 3, 3] if seed % 2 else 3
+    constraints = Constraints(
+        u_min=[-0.6, -1.0], u_max=[0.8, 1.0],
+        du_min=[-0.5, -0.3], du_max=[0.5, 0.3], du_min_ecr=[0.0, 0.5], du_max_ecr=[0.0, 0.5],
+        y_min=[-0.4, -np.inf], y_max=[0.5, 4.0], y_min_ecr=[1.0, 0.0], y_max_ecr=[1.0, 0.0],
+        u_max_ecr=[0.0, 0.2 if seed % 3 == 0 else 0.0],
+    )
+    weights = Weights(outputs=rng.uniform(0.5, 2.0, size=(p, ny)), inputs=[0.1, 0.0], input_rates=rng.uniform(0.05, 0.5, size=nu))
+    estimator = "kalman" if seed % 2 == 0 else "none"
+    controller = MPCController(model, p, horizon, weights, constraints, estimator=estimator)
+    state = rng.normal(size=n) * 2
+    reference = rng.normal(size=(p, ny))
+    preview = rng.normal(size=(p + 1, nv))
+    target = rng.normal(size=(p, nu))
+    previous = rng.uniform(-0.5, 0.5, size=nu)
+    return controller, state, reference, preview, target, previous
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_constrained_moves_equal_an_independent_cvxpy_clarabel_solve(seed):
+    controller, state, reference, preview, target, previous = random_problem(seed)
+    controller.reset(previous_input=previous)
+    if controller.estimator_gain is None:
+        move, info = controller.step(state=state, reference=reference, measured_disturbance=preview, input_target=target)
+    else:
+        move, info = controller.step(measured_outputs=controller.model.C @ state, reference=reference,
+                                     measured_disturbance=preview, input_target=target)
+    expected, slack, status = solve_reference(controller, info.state_estimate, previous, preview, reference, target)
+    if status == "infeasible":
+        # a hard bound that cannot be met: the engine must say so and stay within the MV bounds
+        assert info.fallback and np.all(np.isfinite(move))
+        assert np.all(move <= np.array([0.8, 1.0]) + 1e-12) and np.all(move >= np.array([-0.6, -1.0]) - 1e-12)
+        return
+    assert status == "optimal"
+    assert not info.fallback
+    np.testing.assert_allclose(info.predicted_inputs, expected, atol=1e-6)
+    assert info.slack == pytest.approx(slack, abs=1e-6)
+
+
+def test_random_problems_exercise_the_constraints():
+    """Guard that the randomized comparison is not only unconstrained cases."""
+    kinds = set()
+    constrained = 0
+    for seed in range(24):
+        controller, state, reference, preview, target, previous = random_problem(seed)
+        controller.reset(previous_input=previous)
+        if controller.estimator_gain is None:
+            _, info = controller.step(state=state, reference=reference, measured_disturbance=preview, input_target=target)
+        else:
+            _, info = controller.step(measured_outputs=controller.model.C @ state, reference=reference, measured_disturbance=preview, input_target=target)
+        constrained += not info.unconstrained and not info.fallback
+        kinds |= {kind for kind, _, _ in info.active_constraints}
+    assert constrained >= 18
+    assert {"u_bound", "y_max", "y_min", "du_max", "du_min"} <= kinds
+
+
+def test_unconstrained_controller_equals_the_dmc_closed_form_2_15():
+    rng = np.random.default_rng(5)
+    A = np.array([[0.9, 0.2], [-0.1, 0.7]])
+    B = np.array([[0.5], [1.0]])
+    C = np.array([[1.0, 0.3]])
+    M = 12  # optimisation horizon (p), N = M control moves
+    q, r = 2.0, 0.3
+    model = MPCModel.create(StateSpace(A, B, C, np.zeros((1, 1)), dt=0.05))
+    controller = MPCController(model, M, M, Weights(outputs=np.sqrt(q), inputs=np.sqrt(r), input_rates=0.0), estimator="none")
+    x = rng.normal(size=2)
+    W = rng.normal(size=M)
+    _, info = controller.step(state=x, reference=W[:, None])
+    # (2-12) with the usual alignment (u_k drives y_{k+1}) and (2-15)
+    T = np.vstack([C @ np.linalg.matrix_power(A, i) for i in range(1, M + 1)])
+    S = np.zeros((M, M))
+    for i in range(M):
+        for j in range(i + 1):
+            S[i, j] = (C @ np.linalg.matrix_power(A, i - j) @ B)[0, 0]
+    Q_hat, R_hat = q * np.eye(M), r * np.eye(M)
+    U = np.linalg.solve(R_hat + S.T @ Q_hat @ S, S.T @ Q_hat @ (W - T @ x))
+    assert info.unconstrained
+    np.testing.assert_allclose(info.predicted_inputs.ravel(), U, rtol=1e-9, atol=1e-12)
+    assert controller._prediction.T == pytest.approx(T) and controller._prediction.S == pytest.approx(S)
+
+
+def test_offset_free_tracking_under_a_constant_unmeasured_disturbance():
+    # plant with an unmeasured input disturbance: the default disturbance model (integrated white
+    # noise) makes the steady-state error vanish
+    A = np.array([[0.8, 0.1], [0.0, 0.9]])
+    B = np.array([[0.0, 0.0], [0.5, 0.5]])
+    C = np.array([[1.0, 0.0]])
+    model = MPCModel.create(StateSpace(A, B, C, np.zeros((1, 2)), dt=0.1), unmeasured_disturbances=[1])
+    controller = MPCController(model, 20, 3, Weights(outputs=1.0, inputs=0.0, input_rates=0.1))
+    x = np.zeros(2)
+    for k in range(200):
+        y = C @ x
+        u, _ = controller.step(measured_outputs=y, reference=1.0)
+        disturbance = 0.7 if k >= 50 else 0.0
+        x = A @ x + B @ np.array([u[0], disturbance])
+    assert (C @ x)[0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_move_blocking_holds_the_input_within_blocks():
+    model = MPCModel.create(StateSpace([[0.9]], [[1.0]], [[1.0]], [[0.0]], dt=1.0))
+    controller = MPCController(model, 9, [2, 3, 4], Weights(outputs=1.0, input_rates=0.1), estimator="none")
+    _, info = controller.step(state=[3.0], reference=0.0)
+    u = info.predicted_inputs.ravel()
+    assert u[0] == u[1] and u[2] == u[3] == u[4] and u[5] == u[6] == u[7] == u[8]
+    controller = MPCController(model, 9, 3, Weights(outputs=1.0, input_rates=0.1), estimator="none")
+    _, info = controller.step(state=[3.0], reference=0.0)
+    u = info.predicted_inputs.ravel()
+    assert np.all(u[2:] == u[2]) and u[0] != u[1]
+
+
+def test_ltv_prediction_with_constant_models_equals_lti():
+    controller, state, reference, preview, target, previous = random_problem(1)
+    controller.reset(previous_input=previous)
+    _, lti = controller.step(state=state, reference=reference, measured_disturbance=preview, input_target=target)
+    model = controller.model
+    p = controller.horizon
+    controller.set_prediction_models([model.A] * p, [model.B_u] * p, [model.B_v] * p)
+    controller.reset(previous_input=previous)
+    _, ltv = controller.step(state=state, reference=reference, measured_disturbance=preview, input_target=target)
+    np.testing.assert_allclose(ltv.predicted_inputs, lti.predicted_inputs, atol=1e-9)
+
+
+def test_solver_failure_falls_back_to_the_shifted_plan_within_bounds():
+    controller, state, reference, preview, target, previous = random_problem(1)
+    controller.solver = DAQPSolver(iteration_limit=1)
+    controller._build_problem(controller._prediction)
+    controller.reset(previous_input=previous)
+    move, info = controller.step(state=state, reference=reference * 10, measured_disturbance=preview, input_target=target)
+    assert info.fallback and info.status.startswith("fallback")
+    assert np.all(np.isfinite(move))
+    assert np.all(move <= np.array([0.8, 1.0]) + 1e-12) and np.all(move >= np.array([-0.6, -1.0]) - 1e-12)
+    assert np.all(np.abs(move - previous) <= np.array([0.5, 0.3]) + 1e-12)
+
+
+def test_designs_that_cannot_work_are_refused():
+    unstable = StateSpace(np.diag([0.5, 1.1]), [[1.0], [0.0]], [[1.0, 1.0]], [[0.0]], dt=1.0)
+    with pytest.raises(InputError, match="not stabilisable"):
+        MPCController(MPCModel.create(unstable), 5, 2)
+    hidden = StateSpace(np.diag([0.5, 1.0]), [[1.0], [1.0]], [[1.0, 0.0]], [[0.0]], dt=1.0)
+    with pytest.raises(InputError, match="not detectable"):
+        MPCController(MPCModel.create(hidden), 5, 2, output_disturbance="none")
+
+
+@pytest.mark.parametrize(
+    "arguments, needle",
+    [
+        ({"prediction_horizon": 0}, "prediction_horizon"),
+        ({"control_horizon": 7}, "control_horizon"),
+        ({"control_horizon": [2, 2]}, "blocking vector"),
+        ({"weights": Weights(outputs=[1.0, 2.0])}, "weights.outputs"),
+        ({"weights": Weights(outputs=1.0, inputs=0.0, input_rates=0.0)}, None),
+        ({"constraints": Constraints(u_min=1.0, u_max=0.0)}, "u_min exceeds u_max"),
+        ({"weights": Weights(input_rates=-1.0)}, "input_rates"),
+    ],
+)
+def test_bad_designs_give_clear_errors(arguments, needle):
+    model = MPCModel.create(StateSpace([[0.9]], [[1.0]], [[1.0]], [[0.0]], dt=1.0))
+    settings = {"prediction_horizon": 5, "control_horizon": 2, **arguments}
+    if needle is None:
+        MPCController(model, **settings)  # output weight alone keeps the Hessian positive definite
+        with pytest.raises(InputError, match="not positive definite"):
+            MPCController(model, **{**settings, "weights": Weights(outputs=0.0, inputs=0.0, input_rates=0.0)})
+        return
+    with pytest.raises(InputError, match=needle):
+        MPCController(model, **settings)
