@@ -104,3 +104,17 @@ def test_scenario_file_resolves_csv_relative_to_itself(tmp_path):
     (tmp_path / "two.toml").write_text('[terrain]\nname = "ditch"\ncsv = "hill.csv"\n')
     with pytest.raises(InputError, match="only one of"):
         Scenario.load(tmp_path / "two.toml")
+
+
+def test_analyze_text_and_json():
+    text = cli("analyze")
+    assert text.returncode == 0, text.stderr
+    assert "G(z), T = 0.02 s" in text.stdout and "does not follow from Table 2-1" in text.stdout
+    result = cli("analyze", "--json")
+    data = json.loads(result.stdout)
+    labels = [record["label"] for record in data["transfer_functions"]]
+    assert "G(z), T = 0.1 s, parameters behind the thesis's (5-2)" in labels
+    thesis = next(r for r in data["transfer_functions"] if r["label"] == "G(z), T = 0.02 s, parameters behind the thesis's (5-2)")
+    # the printed (5-5) denominator z^2 - 0.566 z + 0.132
+    assert thesis["denominator"] == pytest.approx([1.0, -0.566, 0.132], abs=1e-3)
+    assert data["discrete_pid"][0]["denominator"] == [1.0, -1.0, 0.0] or data["discrete_pid"][0]["denominator"] == [1.0, -1.0]

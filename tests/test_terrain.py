@@ -108,3 +108,10 @@ def test_random_csv_files_either_load_or_give_a_clear_error(tmp_path_factory, ro
         assert "\n" not in str(error) and str(file) in str(error)
     else:
         assert np.all(np.isfinite(terrain.slopes_rad)) and terrain.finish_m > 0
+
+
+def test_csv_with_a_wall_names_the_file(tmp_path):
+    file = tmp_path / "wall.csv"
+    file.write_text("0,0\n1e-9,5\n")
+    with pytest.raises(InputError, match=r"wall.csv: .*slope_deg"):
+        Terrain.from_csv(file)

@@ -142,6 +142,24 @@ def tune_pid(
     stdout.print(f"written to {output}")
 
 
+@app.command()
+def analyze(
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot parameters)")] = None,
+    json_output: Annotated[bool, typer.Option("--json", help="print JSON instead of text")] = False,
+) -> None:
+    """Transfer-function matrices (5-1 .. 5-5), the discrete PID (5-6) and structure of the thesis models."""
+    import json
+
+    from offroad_mpc.report.analysis import analysis, as_json_ready, format_text
+
+    scenario = _scenario(config, None, None, None)
+    result = analysis(scenario.robot)
+    if json_output:
+        print(json.dumps(as_json_ready(result), indent=2))
+    else:
+        print(format_text(result))
+
+
 def main() -> None:
     """Entry point: bad input exits with status 2 and one line, never a traceback."""
     try:

@@ -303,7 +303,7 @@ def transfer_matrix(model: StateSpace) -> TransferMatrix:
     denominator = np.poly(model.A)
     for j in range(model.inputs):
         num, den = signal.ss2tf(model.A, model.B, model.C, model.D, input=j)
-        denominator = np.asarray(den, dtype=float)
+        denominator = _trim(np.asarray(den, dtype=float), float(np.max(np.abs(den))))
         for i in range(model.outputs):
             row = np.atleast_2d(num)[i]
             numerators[i][j] = _trim(row, np.max(np.abs(row)) if row.size else 1.0)

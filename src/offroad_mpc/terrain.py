@@ -239,7 +239,10 @@ class Terrain:
                 )
             lengths = step
             angles = np.degrees(np.arcsin(rise / step))
-        return cls.from_segments(zip(lengths, angles), name=name or file.stem)
+        try:
+            return cls.from_segments(zip(lengths, angles), name=name or file.stem)
+        except InputError as error:
+            raise InputError(f"terrain csv {file}: {error} (segments count from the first point)") from None
 
 
 NAMED_TERRAINS: dict[str, tuple[tuple[float, float], ...]] = {

@@ -493,6 +493,7 @@ class MPCController:
             state = np.asarray(state, dtype=float).ravel()
             self._x[: state.shape[0]] = state
         self._plan: np.ndarray | None = None
+        self._last_unconstrained = True
 
     @property
     def previous_input(self) -> np.ndarray:
@@ -570,11 +571,13 @@ class MPCController:
             b[self._up_rows] += self._up_sides * self._u_prev[self._row_up_index[self._up_rows]]
         # --- unconstrained (DMC) solution first
         nz = self._nz
-        z_free = -(self._H_inverse @ f)
         decision = None
         unconstrained = False
         result: QPResult | None = None
-        if self.fast_path:
+        # the DMC check costs two matrix-vector products; after a constrained step the next one is
+        # almost always constrained too, so the check is skipped then (the QP gives the same answer)
+        if self.fast_path and self._last_unconstrained:
+            z_free = -(self._H_inverse @ f)
             feasible = np.all(z_free <= self._z_upper[:nz] + 1e-12) and np.all(z_free >= self._z_lower[:nz] - 1e-12)
             if feasible and len(b):
                 feasible = bool(np.all(self._A_rows[:, :nz] @ z_free <= b + 1e-9 * (1 + np.abs(b))))
@@ -615,6 +618,9 @@ class MPCController:
         self._x = self.dist.A @ x + self.dist.B_mv @ move + (self.dist.B_md @ preview[0] if model.nv else 0.0)
         self._u_prev = move
         self._plan = decision
+        self._last_unconstrained = unconstrained or fallback or (
+            result is not None and len(result.active_rows) == 0 and len(result.active_bounds) == 0
+        )
         return move, info
 
     def _fallback_plan(self) -> np.ndarray:

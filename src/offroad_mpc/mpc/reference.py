@@ -53,9 +53,11 @@ def reference_problem(controller: Any, parametrized: bool = True):
     du = [u[0] - u_prev] + [u[i] - u[i - 1] for i in range(1, p)]
     cost = 0
     for i in range(p):
-        cost += cp.sum_squares(cp.multiply(c._wy[i], y[i] - reference[i]))
-        cost += cp.sum_squares(cp.multiply(c._wdu[i], du[i]))
-        cost += cp.sum_squares(cp.multiply(c._wu[i], u[i] - target[i]))
+        # diagonal weight matrices rather than cp.multiply: CVXPY's COO backend (used for large
+        # problems) fails on element-wise products with parameter-affine expressions
+        cost += cp.sum_squares(np.diag(c._wy[i]) @ (y[i] - reference[i]))
+        cost += cp.sum_squares(np.diag(c._wdu[i]) @ du[i])
+        cost += cp.sum_squares(np.diag(c._wu[i]) @ (u[i] - target[i]))
     epsilon = cp.Variable(nonneg=True, name="slack") if c._soft else None
     if epsilon is not None:
         cost += c.weights.ecr * cp.square(epsilon)
@@ -65,7 +67,7 @@ def reference_problem(controller: Any, parametrized: bool = True):
         if not np.any(finite):
             return []
         index = np.flatnonzero(finite)
-        relax = 0 if epsilon is None else cp.multiply(ecr[index], epsilon)
+        relax = 0 if epsilon is None else ecr[index] * epsilon
         if upper:
             return [expression[index] <= value[index] + relax]
         return [expression[index] >= value[index] - relax]
@@ -102,9 +104,22 @@ def solve_reference(
     parameters["target"].value = np.asarray(target, dtype=float)
     if parameters["preview"] is not None:
         parameters["preview"].value = np.asarray(preview, dtype=float)
+    import cvxpy as cp
+
     if solver == "CLARABEL" and not options:
-        options = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "max_iter": 500}
-    problem.solve(solver=solver, **options)
+        # as tight as Clarabel converges on the problem: 1e-12, else 1e-10, else 1e-8 (the status
+        # then says which)
+        for tolerance in (1e-12, 1e-10, 1e-8):
+            try:
+                problem.solve(solver=solver, tol_gap_abs=tolerance, tol_gap_rel=tolerance, tol_feas=tolerance,
+                              tol_ktratio=min(1e-6, tolerance * 1e4), max_iter=500)
+                break
+            except cp.error.SolverError:
+                continue
+        else:
+            return np.full((controller.horizon, controller.model.nu), np.nan), 0.0, "solver_error"
+    else:
+        problem.solve(solver=solver, **options)
     slack = 0.0 if variables["slack"] is None or variables["slack"].value is None else float(variables["slack"].value)
     moves = variables["u"].value
     return (np.full((controller.horizon, controller.model.nu), np.nan) if moves is None else np.asarray(moves)), slack, str(problem.status)
