@@ -31,7 +31,8 @@ def default_runs():
 
 
 def test_summary_contract_for_every_scheme(default_runs):
-    assert set(default_runs) == {"open_loop_voltage", "open_loop_current", "pid_voltage", "pid_voltage_tuned", "p_current"}
+    assert set(default_runs) == {"open_loop_voltage", "open_loop_current", "pid_voltage", "pid_voltage_tuned", "p_current",
+                                 "mpc_voltage", "economic_mpc"}
     for result in default_runs.values():
         summary = result.summary
         assert CONTRACT <= set(summary)
@@ -58,6 +59,9 @@ def test_physical_ditch_outcomes(default_runs):
         assert not runs[name]["crossed"] and runs[name]["stalled"]
         assert 2.7 < runs[name]["final_position_m"] < 3.8
     assert runs["pid_voltage_tuned"]["practicable"]
+    # the thesis MPC-V settings (V weight 1 against speed weight 0.1) also give up on the climb
+    assert not runs["mpc_voltage"]["crossed"] and runs["mpc_voltage"]["stalled"]
+    assert runs["economic_mpc"]["practicable"]
 
 
 def test_crossing_time_and_energy_are_interpolated_at_the_finish(default_runs):

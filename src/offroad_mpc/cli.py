@@ -55,33 +55,43 @@ def run(
 ) -> None:
     """Run every control scheme on the scenario (default: the thesis ditch) and write the results."""
     from offroad_mpc.controllers.schemes import SCHEMES
-    from offroad_mpc.report.outputs import SUMMARY_COLUMNS, summary_rows, write_summary, write_time_series
-    from offroad_mpc.runner import run_scheme
+    from offroad_mpc.report.outputs import SUMMARY_COLUMNS, summary_rows, write_optimum, write_summary, write_time_series
+    from offroad_mpc.runner import OPTIMUM, add_optimum_ratios, run_optimum, run_scheme
 
     started = time.perf_counter()
     scenario = _scenario(config, terrain, duration, road_indexing)
-    names = list(dict.fromkeys(scheme)) if scheme else list(SCHEMES)
+    known = [*SCHEMES, OPTIMUM]
+    names = list(dict.fromkeys(scheme)) if scheme else known
     for name in names:
-        if name not in SCHEMES:
-            raise InputError(f"--scheme {name!r} is unknown; choose from {', '.join(SCHEMES)}")
+        if name not in known:
+            raise InputError(f"--scheme {name!r} is unknown; choose from {', '.join(known)}")
     road = scenario.build_terrain()
     output.mkdir(parents=True, exist_ok=True)
     results = []
+    optimum = None
+    if OPTIMUM in names or scheme is None:
+        optimum = run_optimum(scenario, road)
+        write_optimum(optimum, output / f"{OPTIMUM}.csv")
     with Progress(
         TextColumn("{task.description:<20}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeElapsedColumn(),
         console=console, disable=quiet, transient=True,
     ) as progress:
         for name in names:
+            if name == OPTIMUM:
+                continue
             task = progress.add_task(name, total=1.0)
             result = run_scheme(scenario, name, road, lambda f, task=task: progress.update(task, completed=f))
             results.append(result)
             write_time_series(result.signals, output / f"{name}.csv", scenario.simulation.log_interval_s)
     summaries = [r.summary for r in results]
+    if optimum is not None:
+        summaries.append(optimum.summary())
+    add_optimum_ratios(summaries, optimum.energy_drawn_J if optimum is not None and optimum.feasible else None)
     write_summary(scenario.to_dict(road), summaries, output / "summary.json")
     if figures:
         from offroad_mpc.report.render import render_run_figures
 
-        render_run_figures(results, road, scenario, output)
+        render_run_figures(results, road, scenario, output, optimum)
     if not quiet:
         table = Table(title=f"{road.describe()} — {scenario.simulation.road_indexing}-indexed road, window {scenario.simulation.window:g} s")
         for _, label in SUMMARY_COLUMNS:

@@ -13,6 +13,9 @@ from offroad_mpc.scenario import Scenario
 from offroad_mpc.simulate import Trajectory, simulate
 from offroad_mpc.terrain import Terrain
 
+OPTIMUM = "optimum"
+"""The energy-optimal crossing (dynamic programming), reported beside the schemes."""
+
 
 @dataclass
 class RunResult:
@@ -60,3 +63,37 @@ def run_schemes(
         callback = (lambda fraction, name=name: progress(name, fraction)) if progress else None
         results.append(run_scheme(scenario, name, road, callback))
     return results
+
+
+def run_optimum(scenario: Scenario, terrain: Terrain | None = None):
+    """The energy-optimal crossing of the scenario (settings from ``[schemes.optimum]``)."""
+    from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+    from offroad_mpc.errors import input_error_from_validation
+    from offroad_mpc.optimal import optimal_crossing
+
+    class OptimumSettings(BaseModel):
+        model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+        objective: str = Field("energy_drawn", pattern="^(energy|energy_drawn)$")
+        dx_m: float = Field(0.02, gt=0, le=1)
+        dv_mps: float = Field(0.02, gt=0, le=1)
+        terminal_speed_max_mps: float | None = Field(None, ge=0, le=100)
+
+    try:
+        settings = OptimumSettings(**scenario.schemes.get(OPTIMUM, {}))
+    except ValidationError as error:
+        raise input_error_from_validation(error, OptimumSettings, prefix="schemes.optimum") from None
+    road = terrain or scenario.build_terrain()
+    return optimal_crossing(
+        scenario.robot, road, window_s=scenario.simulation.window, objective=settings.objective,
+        speed_limit_mps=scenario.simulation.speed_limit_mps, dx_m=settings.dx_m, dv_mps=settings.dv_mps,
+        terminal_speed_max_mps=settings.terminal_speed_max_mps,
+    )
+
+
+def add_optimum_ratios(summaries: list[dict[str, Any]], optimum_drawn_J: float | None) -> None:
+    """``energy_drawn_to_cross_over_optimum`` for every run that crossed."""
+    for summary in summaries:
+        drawn = summary.get("energy_drawn_to_cross_J")
+        ok = optimum_drawn_J is not None and np.isfinite(optimum_drawn_J) and optimum_drawn_J > 0 and drawn is not None
+        summary["energy_drawn_to_cross_over_optimum"] = float(drawn / optimum_drawn_J) if ok else None

@@ -514,6 +514,7 @@ class MPCController:
         measured_disturbance: Any = None,
         input_target: Any = 0.0,
         state: Any = None,
+        commit: bool = True,
     ) -> tuple[np.ndarray, StepInfo]:
         """One receding-horizon step: estimate, optimise, return the move u(k) and diagnostics.
 
@@ -529,6 +530,10 @@ class MPCController:
             u_target over the horizon (used with input weights).
         state
             Custom state estimate x(k|k) (plant states, or the full augmented state).
+        commit
+            ``False`` plans without advancing the estimator or the previous input: a trial solve
+            (used to iterate a preview that depends on the plan). The step that is applied must be
+            committed.
         """
         started = time.perf_counter()
         model = self.model
@@ -614,6 +619,8 @@ class MPCController:
             _prediction=self._prediction,
             _result=result,
         )
+        if not commit:
+            return move, info
         # --- advance the estimator: x(k+1|k)
         self._x = self.dist.A @ x + self.dist.B_mv @ move + (self.dist.B_md @ preview[0] if model.nv else 0.0)
         self._u_prev = move

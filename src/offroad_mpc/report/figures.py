@@ -117,3 +117,34 @@ def overlay_figure(
     figure.savefig(path, dpi=90)
     plt.close(figure)
     return path
+
+
+def optimum_figure(optimum, elevation: tuple[np.ndarray, np.ndarray], speed_limit_mps: float, path: Path) -> Path:
+    """The energy-optimal speed and voltage profiles against position, over the road profile."""
+    figure, (speed_axis, voltage_axis) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    figure.subplots_adjust(left=0.08, right=0.92, bottom=0.08, top=0.91, hspace=0.12)
+    for axis in (speed_axis, voltage_axis):
+        ground = axis.twinx()
+        ground.fill_between(elevation[0], elevation[1], elevation[1].min() - 0.05, color="#d9c8a9", alpha=0.5, lw=0)
+        ground.set_ylabel("elevation [m]", fontsize=8, color="#8c6d31")
+        ground.tick_params(labelsize=8)
+        axis.set_zorder(ground.get_zorder() + 1)
+        axis.patch.set_visible(False)
+        axis.grid(alpha=0.3)
+    speed_axis.plot(optimum.position_m, optimum.speed_mps, color="k", lw=1.4)
+    speed_axis.axhline(speed_limit_mps, color="#d62728", lw=0.8, ls=":")
+    speed_axis.set_ylabel("speed [m/s]")
+    midpoints = 0.5 * (optimum.position_m[1:] + optimum.position_m[:-1])
+    voltage_axis.step(midpoints, optimum.voltage_V, where="mid", color="#1f77b4", lw=1.2, label="voltage [V]")
+    voltage_axis.step(midpoints, optimum.current_A, where="mid", color="#ff7f0e", lw=1.0, label="current [A]")
+    voltage_axis.set_ylabel("V, A (per motor)")
+    voltage_axis.set_xlabel("position [m]")
+    voltage_axis.legend(fontsize=8, loc="lower left")
+    figure.suptitle(
+        f"Energy-optimal crossing ({optimum.objective}): {optimum.energy_drawn_J:.2f} J drawn "
+        f"({optimum.energy_J:.2f} J net) in {optimum.crossing_time_s:.2f} s; grid {optimum.dx_m:g} m x {optimum.dv_mps:g} m/s",
+        fontsize=10,
+    )
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path

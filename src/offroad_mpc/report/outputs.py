@@ -106,6 +106,7 @@ SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
     ("crossed", "crossed"),
     ("crossing_time_s", "t cross [s]"),
     ("energy_drawn_to_cross_J", "drawn to cross [J]"),
+    ("energy_drawn_to_cross_over_optimum", "/ optimum"),
     ("max_speed_mps", "v max [m/s]"),
     ("final_position_m", "x end [m]"),
     ("stalled", "stalled"),
@@ -122,3 +123,14 @@ def summary_markdown(runs: Sequence[dict[str, Any]]) -> str:
     rule = "|" + "|".join("---" for _ in SUMMARY_COLUMNS) + "|"
     body = ["| " + " | ".join(row) + " |" for row in summary_rows(runs)]
     return "\n".join([header, rule, *body])
+
+
+def write_optimum(optimum, path: Path) -> Path:
+    """CSV of the optimal crossing: position, speed, time and the voltage/current of each step."""
+    header = "position_m,speed_mps,time_s,armature_voltage_V,armature_current_A"
+    voltage = np.concatenate([optimum.voltage_V, optimum.voltage_V[-1:]]) if len(optimum.voltage_V) else np.zeros(len(optimum.position_m))
+    current = np.concatenate([optimum.current_A, optimum.current_A[-1:]]) if len(optimum.current_A) else np.zeros(len(optimum.position_m))
+    rows = zip(optimum.position_m, optimum.speed_mps, optimum.time_s, voltage, current)
+    lines = [header] + [",".join(f"{v:.7g}" for v in row) for row in rows]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path

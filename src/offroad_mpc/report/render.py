@@ -10,7 +10,7 @@ import numpy as np
 from offroad_mpc.report.figures import overlay_figure, ten_panel_figure
 
 
-def render_run_figures(results: Sequence, road, scenario, output: Path) -> list[Path]:
+def render_run_figures(results: Sequence, road, scenario, output: Path, optimum=None) -> list[Path]:
     """Write ``<scheme>.png`` for each run and ``comparison.png``; return the paths."""
     paths = []
     indexing = scenario.simulation.road_indexing
@@ -24,9 +24,15 @@ def render_run_figures(results: Sequence, road, scenario, output: Path) -> list[
         paths.append(ten_panel_figure(result.signals, title, output / f"{result.scheme}.png", s["crossing_time_s"]))
     positions = np.linspace(0.0, road.finish_m * 1.1, 400)
     elevation = (positions, np.asarray(road.elevation_at(positions)))
+    runs = [(r.scheme, r.signals) for r in results]
+    if optimum is not None and optimum.feasible:
+        from offroad_mpc.report.figures import optimum_figure
+
+        paths.append(optimum_figure(optimum, elevation, scenario.simulation.speed_limit_mps, output / "optimum.png"))
+        runs.append(("optimum", optimum_signals(optimum)))
     paths.append(
         overlay_figure(
-            [(r.scheme, r.signals) for r in results],
+            runs,
             elevation,
             road.finish_m,
             scenario.simulation.speed_limit_mps,
@@ -35,3 +41,14 @@ def render_run_figures(results: Sequence, road, scenario, output: Path) -> list[
         )
     )
     return paths
+
+
+def optimum_signals(optimum) -> dict[str, np.ndarray]:
+    """The optimum as overlay signals (position, speed, time, voltage, current, energy drawn)."""
+    voltage = np.concatenate([optimum.voltage_V, optimum.voltage_V[-1:]])
+    current = np.concatenate([optimum.current_A, optimum.current_A[-1:]])
+    dt = np.diff(optimum.time_s)
+    power = np.maximum(voltage[:-1] * current[:-1], 0.0) * 2
+    energy = np.concatenate([[0.0], np.cumsum(power * dt)])
+    return {"time_s": optimum.time_s, "position_m": optimum.position_m, "speed_mps": optimum.speed_mps,
+            "armature_voltage_V": voltage, "armature_current_A": current, "energy_J": energy}

@@ -1,0 +1,88 @@
+"""Ditch controllers: preview from the map only, economic MPC limits and energy, thesis MPC-V."""
+
+import numpy as np
+import pytest
+
+from offroad_mpc.controllers.base import Measurement, Preview
+from offroad_mpc.controllers.economic_mpc import EconomicMPC
+from offroad_mpc.controllers.mpc_voltage import MPCVoltage, static_load_torque
+from offroad_mpc.metrics import summarize
+from offroad_mpc.optimal import optimal_crossing
+from offroad_mpc.plant import Plant
+from offroad_mpc.runner import run_scheme
+from offroad_mpc.scenario import Scenario
+from offroad_mpc.simulate import simulate
+from offroad_mpc.terrain import Terrain
+
+START = Measurement(time_s=0.0, position_m=0.0, motor_speed_rad_s=0.0, armature_current_A=0.0, armature_voltage_V=0.0, ground_speed_mps=0.0)
+
+
+def test_mpc_voltage_first_prediction_ignores_road_it_cannot_reach(params):
+    # 400 steps of 20 ms at most 3 m/s reach 24 m: a change of the road beyond that cannot matter
+    near = Terrain.from_segments([(1.2, 0), (1.5, -47), (1.1, 13), (0.5, 0), (30.0, 0.0)])
+    far = Terrain.from_segments([(1.2, 0), (1.5, -47), (1.1, 13), (0.5, 0), (26.0, 0.0), (4.0, 20.0)])
+    predictions = []
+    for road in (near, far):
+        controller = MPCVoltage(params)
+        controller.step(START, Preview(road))
+        predictions.append(controller.last_info.predicted_outputs)
+    np.testing.assert_array_equal(predictions[0], predictions[1])
+    # ... while the ditch ahead does shape the plan: the same controller on a level road plans otherwise
+    controller = MPCVoltage(params)
+    controller.step(START, Preview(Terrain.from_segments([(40.0, 0.0)])))
+    assert np.max(np.abs(controller.last_info.predicted_outputs - predictions[0])) > 1.0
+
+
+def test_economic_mpc_plan_ignores_road_beyond_its_window(params):
+    near = Terrain.from_segments([(1.2, 0), (1.5, -47), (1.1, 13), (0.5, 0)])
+    plans = []
+    for road in (near, Terrain.from_segments([(1.2, 0), (1.5, -47), (1.1, 13), (0.5, 0), (5.0, 10.0)])):
+        controller = EconomicMPC(params, horizon_s=4.0)  # sees 1.9 m
+        controller.step(START, Preview(road))
+        plans.append(controller._plan_speeds.copy())
+    np.testing.assert_array_equal(plans[0], plans[1])
+
+
+def test_load_preview_follows_the_planned_positions(params):
+    controller = MPCVoltage(params, horizon=50)
+    speeds = np.full(51, params.motor_speed_rad_s(1.0))  # 1 m/s: 0.02 m per step
+    loads, positions = controller.loads.loads(START, Preview(Terrain.from_segments([(0.5, 0.0), (2.0, 10.0)])), speeds)
+    assert positions[25] == pytest.approx(0.5)
+    assert loads[10] == pytest.approx(float(static_load_torque(params, np.array(0.0), np.array(speeds[0]))))
+    assert loads[30] == pytest.approx(float(static_load_torque(params, np.radians(10.0), np.array(speeds[0]))))
+
+
+@pytest.fixture(scope="module")
+def economic_run():
+    return run_scheme(Scenario(), "economic_mpc")
+
+
+def test_economic_mpc_crosses_within_every_limit(economic_run):
+    s = economic_run.summary
+    sig = economic_run.signals
+    assert s["crossed"] and s["practicable"] and not s["stalled"]
+    assert s["crossing_time_s"] <= 14.0
+    assert np.max(np.abs(sig["armature_voltage_V"])) <= 4.3 + 1e-12
+    assert np.max(np.abs(sig["armature_current_A"])) <= 8.0
+    assert s["max_speed_mps"] <= 3.0
+    assert s["energy_balance_residual"] <= 5e-3
+
+
+def test_economic_mpc_energy_against_the_optimum_and_the_tuned_pid(economic_run, params, ditch):
+    optimum = optimal_crossing(params, ditch)
+    drawn = economic_run.summary["energy_drawn_to_cross_J"]
+    # measured ratio about 1.11 (the moonshot is 1.05); the run must stay within 1.2 of the optimum
+    assert drawn <= 1.2 * optimum.energy_drawn_J
+    pid = run_scheme(Scenario(), "pid_voltage_tuned").summary
+    assert drawn <= 0.4 * pid["energy_drawn_to_cross_J"]
+
+
+def test_mpc_voltage_short_horizon_smoke(params, ditch):
+    plant = Plant(params, ditch)
+    with_preview = MPCVoltage(params, horizon=50)
+    ablation = MPCVoltage(params, horizon=50, preview=False)
+    runs = [summarize(simulate(plant, controller, 4.0)) for controller in (with_preview, ablation)]
+    for run in runs:
+        assert run["energy_balance_residual"] <= 5e-3
+    assert with_preview.describe()["mean_preview_iterations"] >= 1
+    assert runs[0]["energy_drawn_J"] != pytest.approx(runs[1]["energy_drawn_J"], rel=1e-6)
