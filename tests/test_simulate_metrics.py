@@ -32,7 +32,7 @@ def default_runs():
 
 def test_summary_contract_for_every_scheme(default_runs):
     assert set(default_runs) == {"open_loop_voltage", "open_loop_current", "pid_voltage", "pid_voltage_tuned", "p_current",
-                                 "mpc_voltage", "economic_mpc"}
+                                 "mpc_voltage", "mpc_current", "economic_mpc"}
     for result in default_runs.values():
         summary = result.summary
         assert CONTRACT <= set(summary)
@@ -61,6 +61,7 @@ def test_physical_ditch_outcomes(default_runs):
     assert runs["pid_voltage_tuned"]["practicable"]
     # the thesis MPC-V settings (V weight 1 against speed weight 0.1) also give up on the climb
     assert not runs["mpc_voltage"]["crossed"] and runs["mpc_voltage"]["stalled"]
+    assert not runs["mpc_current"]["crossed"] and runs["mpc_current"]["stalled"]
     assert runs["economic_mpc"]["practicable"]
 
 

@@ -152,6 +152,83 @@ def tune_pid(
     stdout.print(f"written to {output}")
 
 
+def _progress_bar(label: str, quiet: bool) -> Progress:
+    return Progress(
+        TextColumn(label), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+        console=console, disable=quiet, transient=True,
+    )
+
+
+@app.command()
+def horizon(
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="ditch, ditch:DOWN,UP, a CSV ...")] = None,
+    output: Annotated[Path, typer.Option(help="directory for horizon.json, horizon.md and horizon.png")] = Path("results"),
+    horizons: Annotated[str, typer.Option(help="prediction horizons [s], comma separated")] = "4,6,8,12,16,18",
+    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Energy against prediction horizon for MPC-V and the economic MPC (thesis 5.4)."""
+    import json
+
+    from offroad_mpc.report.figures import horizon_figure
+    from offroad_mpc.study.horizon import horizon_study
+
+    try:
+        values = [float(v) for v in horizons.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"--horizons = {horizons!r} is invalid: give seconds separated by commas") from None
+    if not values or any(not (0 < v <= 60) for v in values):
+        raise InputError(f"--horizons = {horizons!r} is invalid (allowed range (0, 60] s each)")
+    scenario = _scenario(config, terrain, None, None)
+    with _progress_bar("horizon study", quiet) as progress:
+        task = progress.add_task("h", total=None)
+        rows = horizon_study(scenario, values, workers=workers, progress=lambda d, t: progress.update(task, completed=d, total=t))
+    output.mkdir(parents=True, exist_ok=True)
+    from offroad_mpc.report.outputs import atomic_write_text
+
+    atomic_write_text(output / "horizon.json", json.dumps({"terrain": scenario.build_terrain().to_dict(), "rows": rows}, indent=2) + "\n")
+    lines = ["| scheme | horizon [s] | crossed | drawn [J] | drawn to cross [J] | x end [m] |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        cross = "–" if r["energy_drawn_to_cross_J"] is None else f"{r['energy_drawn_to_cross_J']:.2f}"
+        lines.append(f"| {r['scheme']} | {r['horizon_s']:g} | {'yes' if r['crossed'] else 'no'} | {r['energy_drawn_J']:.2f} | {cross} | {r['final_position_m']:.2f} |")
+    atomic_write_text(output / "horizon.md", "\n".join(lines) + "\n")
+    horizon_figure(rows, scenario.build_terrain().name, output / "horizon.png")
+    if not quiet:
+        stdout.print("\n".join(lines))
+        stdout.print(f"written to {output}/horizon.json, horizon.md, horizon.png")
+
+
+@app.command("slope-grid")
+def slope_grid_command(
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
+    output: Annotated[Path, typer.Option(help="directory for slope_grid.json and slope_grid.md")] = Path("results"),
+    points: Annotated[int, typer.Option(min=2, max=50, help="grid points per angle (downhill -47..0, uphill 0..13)")] = 5,
+    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Optimum, economic MPC and PIDs over a grid of ditch angles, with the issue's checks."""
+    import json
+
+    import numpy as np
+
+    from offroad_mpc.report.outputs import atomic_write_text
+    from offroad_mpc.study.slope_grid import check, markdown, slope_grid
+
+    scenario = _scenario(config, None, None, None)
+    with _progress_bar("slope grid", quiet) as progress:
+        task = progress.add_task("g", total=None)
+        rows = slope_grid(scenario, np.linspace(-47, 0, points), np.linspace(0, 13, points), workers=workers,
+                          progress=lambda d, t: progress.update(task, completed=d, total=t))
+    summary = check(rows)
+    output.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(output / "slope_grid.json", json.dumps({"rows": rows, "checks": summary}, indent=2) + "\n")
+    atomic_write_text(output / "slope_grid.md", markdown(rows) + "\n")
+    if not quiet:
+        stdout.print(markdown(rows))
+        stdout.print(json.dumps(summary, indent=2))
+
+
 @app.command()
 def analyze(
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot parameters)")] = None,

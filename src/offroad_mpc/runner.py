@@ -45,7 +45,10 @@ def run_scheme(
 ) -> RunResult:
     """Simulate one named scheme on the scenario."""
     road = terrain or scenario.build_terrain()
-    controller = build_controller(scheme, scenario.robot, scenario.schemes.get(scheme))
+    settings = dict(scenario.schemes.get(scheme, {}))
+    if scheme == "economic_mpc":
+        settings.setdefault("window_s", scenario.simulation.window)  # it plans to finish in the window
+    controller = build_controller(scheme, scenario.robot, settings)
     trajectory = simulate(scenario.build_plant(road), controller, scenario.simulation.duration_s, progress)
     return RunResult(scheme, trajectory, signals(trajectory), summarize(trajectory, metric_settings(scenario)))
 

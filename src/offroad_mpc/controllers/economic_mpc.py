@@ -5,8 +5,9 @@ energy-optimal speed profile over the road it can see (a window of ``horizon_s``
 speed ahead, or to the finish line if that is nearer), on a position x speed grid with the
 quasi-static motor model of :mod:`offroad_mpc.optimal`: the objective is the electrical energy
 (drawn, or with regeneration credited), subject to |V| <= 4.3 V, |I| <= 8 A, the speed limit and a
-minimum speed. Where the window ends before the finish, the plan must end at least at rated
-speed (a terminal constraint: without it every plan would coast to a stop at the window's end).
+minimum speed. Where the window ends before the finish, the plan must end at least at the average
+speed still needed to reach the finish within the time window (between the minimum and the rated
+speed): a terminal constraint, without which every plan would coast to a stop at the window's end.
 Between re-plans the voltage of the plan at the current position is applied, corrected by the
 speed error (the quasi-static model neglects the inductance and the regularised frictions).
 
@@ -41,11 +42,12 @@ class EconomicMPC(Controller):
         speed_limit_mps: float = 3.0,
         minimum_speed_mps: float = 0.1,
         period_s: float = 0.02,
-        replan_period_s: float = 0.1,
+        replan_period_s: float = 0.04,
         dx_m: float = 0.02,
         dv_mps: float = 0.02,
         speed_gain_V_per_mps: float = 3.0,
-        speed_margin_mps: float = 0.05,
+        speed_margin_mps: float = 0.02,
+        window_s: float = 14.0,
         name: str | None = None,
     ) -> None:
         if not (np.isfinite(horizon_s) and horizon_s > 0):
@@ -59,6 +61,7 @@ class EconomicMPC(Controller):
         self.replan_every = max(1, int(round(replan_period_s / period_s)))
         self.speed_gain = float(speed_gain_V_per_mps)
         self.speed_limit = float(speed_limit_mps)
+        self.window_s = float(window_s)
         # plan a little below the limit: the quasi-static plan does not see the electrical lag
         self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps, minimum_speed_mps)
         if name:
@@ -92,7 +95,11 @@ class EconomicMPC(Controller):
         start = int(np.argmin(np.abs(planner.speeds - speed)))
         terminal = None
         if not sees_finish:
-            terminal = np.where(planner.speeds >= self.params.rated_speed_mps - 1e-9, 0.0, np.inf)
+            # deadline-aware terminal speed: at least the average speed still needed to reach the
+            # finish within the window, between the minimum speed and the rated speed
+            time_left = max(self.window_s - measurement.time_s, 1e-3)
+            needed = float(np.clip(remaining / time_left, planner.minimum_speed, self.params.rated_speed_mps))
+            terminal = np.where(planner.speeds >= needed - 1e-9, 0.0, np.inf)
         index = planner.plan(slopes, start, terminal=terminal)
         self.replans += 1
         if index is None:

@@ -1,34 +1,43 @@
-"""MPC of the ditch crossing with the armature voltage as MV (thesis 2.3.3), with terrain preview.
+"""The thesis's predictive controllers of the ditch crossing, with terrain preview.
 
-Prediction model (2-38, 2-39) with the plant's parameters (J_eff: the robot's inertia folded in):
-states [w, I_a]; inputs V_a (MV), T_mech (measured disturbance, previewed) and V_brush
-(unmeasured disturbance, estimated by the Kalman filter through its integrated-white-noise
-model); both states measured. Thesis settings: p = m = 400, Ts = 0.02 s, weights V 1, w 0.1,
-I 0.1, references the rated speed and the level-road current at rated speed, |V| <= 4.3 (hard),
-w >= 0 (soft).
+One mechanism, :class:`PreviewMPC`, parametrised twice:
+
+* **MPC-V** (``mpc_voltage``, thesis 2.3.3): model (2-38, 2-39) with the plant's parameters
+  (J_eff: the robot's inertia folded in); states [w, I_a]; V_a the MV, T_mech a previewed measured
+  disturbance, V_brush an unmeasured disturbance (integrated white noise, estimated); both states
+  measured. p = m = 400, Ts = 0.02 s, weights V 1, w 0.1, I 0.1, references rated speed and the
+  level-road current, |V| <= 4.3 (hard), w >= 0 (soft).
+* **MPC-I** (``mpc_current``, thesis 2.3.4): the Porter-Bradshaw model (2-52, 2-53); states
+  chi = [S_a - L_a I_a / 0.98, w]; I_a the MV (through the current-controlled converter), T_mech
+  previewed. The measured chi_1 is built as the thesis describes: the controller integrates the
+  applied voltage into S_a and subtracts L_a I_a / 0.98. The thesis gives no MPC-I weights; we
+  take those of MPC-V (MV 1 about the level-road current as its target, w 0.1) and leave chi_1
+  unweighted (its level has no reference). |I| <= 8 A (hard), w >= 0 (soft).
 
 Terrain preview: the load ahead depends on where the robot will be, which depends on the plan.
 Each step the controller maps the road map onto the positions of its predicted speed profile,
-solves, maps again onto the new plan's positions, and repeats until the positions agree (or an
-iteration limit). It reads only the map (``Preview``) and its own predictions, never the
-simulation's future. ``preview=False`` is the ablation that holds the present load over the
-horizon.
+solves, maps again onto the new plan's positions, and repeats until the positions agree within
+a tolerance (or an iteration limit). It reads only the map (``Preview``) and its own
+predictions, never the simulation's future. ``preview=False`` is the ablation that holds the
+present load over the horizon.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from offroad_mpc.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.errors import InputError
-from offroad_mpc.lti import motor_voltage_model
+from offroad_mpc.lti import StateSpace, motor_current_model, motor_voltage_model
 from offroad_mpc.mpc import Constraints, MPCController, MPCModel, Weights
 from offroad_mpc.params import RobotParams
 from offroad_mpc.plant import Converter
 
 
 def static_load_torque(params: RobotParams, slope_rad: np.ndarray, motor_speed_rad_s: np.ndarray) -> np.ndarray:
-    """T_mech the plant model predicts on one motor shaft for slopes and planned speeds [N m].
+    """T_mech the prediction model expects on one motor shaft for slopes and planned speeds [N m].
 
     Rolling resistance opposes the planned motion (its sign, not the plant's smooth band), the
     gearbox efficiency applies by the planned power flow, as in :mod:`offroad_mpc.plant`.
@@ -40,6 +49,13 @@ def static_load_torque(params: RobotParams, slope_rad: np.ndarray, motor_speed_r
     )
     driving = wheel * direction >= 0
     return np.where(driving, wheel / (p.gear_ratio * p.gearbox_efficiency), wheel * p.gearbox_efficiency / p.gear_ratio)
+
+
+def level_road_current(params: RobotParams) -> float:
+    """Current that holds the rated speed on a level road [A] (about 0.25 A)."""
+    w = params.rated_motor_speed_rad_s
+    level = float(static_load_torque(params, np.array(0.0), np.array(w)))
+    return (level + params.damping_Nm_s_per_rad * w) / params.torque_constant_Nm_per_A
 
 
 class TerrainLoadPreview:
@@ -66,115 +82,168 @@ class TerrainLoadPreview:
         return static_load_torque(self.params, slopes, motor_speeds), positions
 
 
-class MPCVoltage(Controller):
-    """Thesis MPC-V on the ditch (``mpc_voltage``).
+@dataclass(frozen=True)
+class PreviewMPCDesign:
+    """What distinguishes MPC-V from MPC-I."""
 
-    Parameters
-    ----------
-    params
-        Robot parameters (the prediction model uses them).
-    horizon
-        Prediction = control horizon [steps] (thesis 400 = 8 s).
-    period_s
-        Sample time [s] (thesis 0.02).
-    weights
-        (V, w, I) weights (thesis 1, 0.1, 0.1).
-    preview
-        Map the terrain onto the plan (True) or hold the present load (ablation).
-    preview_iterations
-        Most plan/position iterations per step.
-    position_tolerance_m
-        Positions agree when no predicted position moves more than this between iterations.
-    """
+    name: str
+    converter: Converter
+    model: StateSpace
+    manipulated: tuple[int, ...]
+    measured_disturbances: tuple[int, ...]
+    unmeasured_disturbances: tuple[int, ...]
+    speed_output: int
+    output_weights: tuple[float, float]
+    mv_weight: float
+    mv_limit: float
+    mv_target: float
+    references: tuple[float, float]
 
-    name = "mpc_voltage"
-    manipulated_variable = Converter.VOLTAGE
+
+class PreviewMPC(Controller):
+    """Linear MPC of the motor with the load torque previewed from the terrain map."""
 
     def __init__(
         self,
         params: RobotParams,
+        design: PreviewMPCDesign,
         horizon: int = 400,
         period_s: float = 0.02,
-        weights: tuple[float, float, float] = (1.0, 0.1, 0.1),
         preview: bool = True,
         preview_iterations: int = 4,
         position_tolerance_m: float = 5e-3,
-        name: str | None = None,
     ) -> None:
         if horizon < 2:
-            raise InputError(f"mpc_voltage.horizon = {horizon!r} is invalid (allowed range >= 2 steps)")
+            raise InputError(f"{design.name}.horizon = {horizon!r} is invalid (allowed range >= 2 steps)")
         if preview_iterations < 1:
-            raise InputError("mpc_voltage.preview_iterations must be >= 1")
+            raise InputError(f"{design.name}.preview_iterations must be >= 1")
         self.params = params
+        self.design = design
+        self.name = design.name
+        self.manipulated_variable = design.converter
         self.period_s = float(period_s)
         self.horizon = int(horizon)
         self.use_preview = bool(preview)
         self.preview_iterations = int(preview_iterations)
         self.position_tolerance_m = float(position_tolerance_m)
-        if name:
-            self.name = name
-        model = MPCModel.create(motor_voltage_model(params), sample_time=self.period_s, manipulated=[0],
-                                measured_disturbances=[1], unmeasured_disturbances=[2])
-        v_weight, w_weight, i_weight = weights
+        model = MPCModel.create(design.model, sample_time=self.period_s, manipulated=list(design.manipulated),
+                                measured_disturbances=list(design.measured_disturbances),
+                                unmeasured_disturbances=list(design.unmeasured_disturbances))
+        y_min = [-np.inf, -np.inf]
+        y_min[design.speed_output] = 0.0
+        ecr = [0.0, 0.0]
+        ecr[design.speed_output] = 1.0
         self.mpc = MPCController(
             model, prediction_horizon=self.horizon, control_horizon=self.horizon,
-            weights=Weights(outputs=[w_weight, i_weight], inputs=v_weight, input_rates=0.0),
-            constraints=Constraints(u_min=-params.voltage_limit_V, u_max=params.voltage_limit_V,
-                                    y_min=[0.0, -np.inf], y_min_ecr=[1.0, 0.0]),
+            weights=Weights(outputs=list(design.output_weights), inputs=design.mv_weight, input_rates=0.0),
+            constraints=Constraints(u_min=-design.mv_limit, u_max=design.mv_limit, y_min=y_min, y_min_ecr=ecr),
         )
         self.loads = TerrainLoadPreview(params, self.period_s)
-        level = static_load_torque(params, np.array(0.0), np.array(params.rated_motor_speed_rad_s))
-        self.reference = np.array([
-            params.rated_motor_speed_rad_s,
-            float((level + params.damping_Nm_s_per_rad * params.rated_motor_speed_rad_s) / params.torque_constant_Nm_per_A),
-        ])
+        self.reference = np.array(design.references)
         self.last_info = None
         self.preview_iterations_used: list[int] = []
+        self._voltage_integral = 0.0
 
     def reset(self) -> None:
-        self.mpc.reset()
+        self.mpc.reset(previous_input=[self.design.mv_target])
         self.last_info = None
         self.preview_iterations_used = []
+        self._voltage_integral = 0.0
+
+    def measured_outputs(self, measurement: Measurement) -> np.ndarray:
+        """The outputs the design measures (MPC-V: w, I; MPC-I: chi_1, w)."""
+        if self.design.converter is Converter.VOLTAGE:
+            return np.array([measurement.motor_speed_rad_s, measurement.armature_current_A])
+        # MPC-I: S_a = integral of the applied voltage; chi_1 = S_a - L_a I_a / (1 - brush fraction)
+        self._voltage_integral += measurement.armature_voltage_V * self.period_s
+        share = 1.0 - self.params.brush_drop_fraction
+        chi = self._voltage_integral - self.params.armature_inductance_H * measurement.armature_current_A / share
+        return np.array([chi, measurement.motor_speed_rad_s])
+
+    def _solve(self, y: np.ndarray, loads: np.ndarray, commit: bool):
+        return self.mpc.step(measured_outputs=y, reference=self.reference, measured_disturbance=loads[:, None],
+                             input_target=self.design.mv_target, commit=commit)
 
     def step(self, measurement: Measurement, preview: Preview) -> float:
-        y = np.array([measurement.motor_speed_rad_s, measurement.armature_current_A])
+        y = self.measured_outputs(measurement)
         p = self.horizon
+        speed_output = self.design.speed_output
         if not self.use_preview:
             present = static_load_torque(self.params, np.array(preview.slope_at_positions(np.array([measurement.position_m]))[0]),
                                          np.array(measurement.motor_speed_rad_s))
-            move, info = self.mpc.step(measured_outputs=y, reference=self.reference,
-                                       measured_disturbance=np.full((p + 1, 1), float(present)))
+            move, info = self._solve(y, np.full(p + 1, float(present)), True)
             self.last_info = info
             return float(move[0])
         speeds = np.full(p + 1, measurement.motor_speed_rad_s)
         if self.last_info is not None:
-            # start from the previous plan, shifted by one step
-            planned = self.last_info.predicted_outputs[:, 0]
+            planned = self.last_info.predicted_outputs[:, speed_output]  # start from the previous plan, shifted
             speeds = np.concatenate([[measurement.motor_speed_rad_s], planned[1:], planned[-1:]])
         loads, positions = self.loads.loads(measurement, preview, speeds)
-        used = 0
+        used = 1
         for used in range(1, self.preview_iterations):
-            _, trial = self.mpc.step(measured_outputs=y, reference=self.reference,
-                                     measured_disturbance=loads[:, None], commit=False)
-            speeds = np.concatenate([[measurement.motor_speed_rad_s], trial.predicted_outputs[:, 0]])
+            _, trial = self._solve(y, loads, False)
+            speeds = np.concatenate([[measurement.motor_speed_rad_s], trial.predicted_outputs[:, speed_output]])
             new_loads, new_positions = self.loads.loads(measurement, preview, speeds)
-            converged = np.max(np.abs(new_positions - positions)) <= self.position_tolerance_m
-            if converged:
+            if np.max(np.abs(new_positions - positions)) <= self.position_tolerance_m:
                 break  # the plan's positions reproduce the loads it was computed with
             loads, positions = new_loads, new_positions
-        move, info = self.mpc.step(measured_outputs=y, reference=self.reference, measured_disturbance=loads[:, None])
+        move, info = self._solve(y, loads, True)
         self.preview_iterations_used.append(used)
         self.last_info = info
         return float(move[0])
 
     def describe(self) -> dict[str, object]:
+        d = self.design
         return {
             "period_s": self.period_s,
             "horizon_steps": self.horizon,
             "horizon_s": self.horizon * self.period_s,
-            "weights_V_w_I": [float(self.mpc.weights.inputs), *map(float, np.ravel(self.mpc.weights.outputs))],
+            "mv_weight": d.mv_weight,
+            "output_weights": list(d.output_weights),
             "references": self.reference.tolist(),
+            "mv_target": d.mv_target,
+            "mv_limit": d.mv_limit,
             "preview": self.use_preview,
             "preview_iterations_max": self.preview_iterations,
             "mean_preview_iterations": float(np.mean(self.preview_iterations_used)) if self.preview_iterations_used else None,
         }
+
+
+def mpc_voltage_design(params: RobotParams, weights: tuple[float, float, float] = (1.0, 0.1, 0.1)) -> PreviewMPCDesign:
+    """Thesis MPC-V (2.3.3). ``weights`` = (V, w, I)."""
+    return PreviewMPCDesign(
+        name="mpc_voltage", converter=Converter.VOLTAGE, model=motor_voltage_model(params),
+        manipulated=(0,), measured_disturbances=(1,), unmeasured_disturbances=(2,), speed_output=0,
+        output_weights=(weights[1], weights[2]), mv_weight=weights[0], mv_limit=params.voltage_limit_V, mv_target=0.0,
+        references=(params.rated_motor_speed_rad_s, level_road_current(params)),
+    )
+
+
+def mpc_current_design(params: RobotParams, weights: tuple[float, float] = (1.0, 0.1)) -> PreviewMPCDesign:
+    """Thesis MPC-I (2.3.4) with the Porter-Bradshaw model. ``weights`` = (I about its target, w)."""
+    return PreviewMPCDesign(
+        name="mpc_current", converter=Converter.CURRENT, model=motor_current_model(params).model,
+        manipulated=(0,), measured_disturbances=(1,), unmeasured_disturbances=(), speed_output=1,
+        output_weights=(0.0, weights[1]), mv_weight=weights[0], mv_limit=params.current_limit_A,
+        mv_target=level_road_current(params), references=(0.0, params.rated_motor_speed_rad_s),
+    )
+
+
+class MPCVoltage(PreviewMPC):
+    """``mpc_voltage`` with the thesis settings (see module docstring)."""
+
+    def __init__(self, params: RobotParams, horizon: int = 400, period_s: float = 0.02,
+                 weights: tuple[float, float, float] = (1.0, 0.1, 0.1), preview: bool = True,
+                 preview_iterations: int = 4, position_tolerance_m: float = 5e-3) -> None:
+        super().__init__(params, mpc_voltage_design(params, weights), horizon, period_s, preview, preview_iterations,
+                         position_tolerance_m)
+
+
+class MPCCurrent(PreviewMPC):
+    """``mpc_current`` (see module docstring)."""
+
+    def __init__(self, params: RobotParams, horizon: int = 400, period_s: float = 0.02,
+                 weights: tuple[float, float] = (1.0, 0.1), preview: bool = True,
+                 preview_iterations: int = 4, position_tolerance_m: float = 5e-3) -> None:
+        super().__init__(params, mpc_current_design(params, weights), horizon, period_s, preview, preview_iterations,
+                         position_tolerance_m)

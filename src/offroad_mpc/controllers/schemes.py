@@ -143,15 +143,26 @@ class MPCVoltageSettings(_Settings):
     preview_iterations: int = Field(4, ge=1, le=20)
 
 
+class MPCCurrentSettings(_Settings):
+    """Thesis 2.3.4 MPC-I (Porter-Bradshaw model); weights assumed as MPC-V's (the thesis gives none)."""
+
+    horizon_steps: int = Field(400, ge=2, le=2000)
+    period_s: float = Field(0.02, gt=0, le=1)
+    weight_current: float = Field(1.0, ge=0, le=1e6)
+    weight_speed: float = Field(0.1, ge=0, le=1e6)
+    preview: bool = True
+    preview_iterations: int = Field(4, ge=1, le=20)
+
+
 class EconomicMPCSettings(_Settings):
     """Our economic MPC: receding-horizon spatial dynamic programming of the electrical energy."""
 
     horizon_s: float = Field(10.0, gt=0, le=120)
     objective: Literal["energy", "energy_drawn"] = "energy_drawn"
     speed_limit_mps: float = Field(3.0, gt=0, le=100)
-    speed_margin_mps: float = Field(0.05, ge=0, le=1)
+    speed_margin_mps: float = Field(0.02, ge=0, le=1)
     minimum_speed_mps: float = Field(0.1, ge=0, le=10)
-    replan_period_s: float = Field(0.1, gt=0, le=10)
+    replan_period_s: float = Field(0.04, gt=0, le=10)
     dx_m: float = Field(0.02, gt=0, le=1)
     dv_mps: float = Field(0.02, gt=0, le=1)
     speed_gain_V_per_mps: float = Field(3.0, ge=0, le=1e3)
@@ -165,13 +176,23 @@ def _mpc_voltage(params: RobotParams, values: dict[str, Any]) -> Controller:
                       s.preview, s.preview_iterations)
 
 
+def _mpc_current(params: RobotParams, values: dict[str, Any]) -> Controller:
+    from offroad_mpc.controllers.mpc_voltage import MPCCurrent
+
+    s = _validated(MPCCurrentSettings, "mpc_current", values)
+    return MPCCurrent(params, s.horizon_steps, s.period_s, (s.weight_current, s.weight_speed), s.preview, s.preview_iterations)
+
+
 def _economic_mpc(params: RobotParams, values: dict[str, Any]) -> Controller:
     from offroad_mpc.controllers.economic_mpc import EconomicMPC
 
+    values = dict(values)
+    window = values.pop("window_s", 14.0)
     s = _validated(EconomicMPCSettings, "economic_mpc", values)
     return EconomicMPC(params, s.horizon_s, s.objective, s.speed_limit_mps, s.minimum_speed_mps,
                        replan_period_s=s.replan_period_s, dx_m=s.dx_m, dv_mps=s.dv_mps,
-                       speed_gain_V_per_mps=s.speed_gain_V_per_mps, speed_margin_mps=s.speed_margin_mps)
+                       speed_gain_V_per_mps=s.speed_gain_V_per_mps, speed_margin_mps=s.speed_margin_mps,
+                       window_s=window)
 
 
 SchemeFactory = Callable[[RobotParams, dict[str, Any]], Controller]
@@ -183,6 +204,7 @@ SCHEMES: dict[str, SchemeFactory] = {
     "pid_voltage_tuned": _pid_voltage_tuned,
     "p_current": _p_current,
     "mpc_voltage": _mpc_voltage,
+    "mpc_current": _mpc_current,
     "economic_mpc": _economic_mpc,
 }
 """Every scheme `offroad-mpc run` knows, in report order."""

@@ -148,3 +148,29 @@ def optimum_figure(optimum, elevation: tuple[np.ndarray, np.ndarray], speed_limi
     figure.savefig(path, dpi=90)
     plt.close(figure)
     return path
+
+
+def horizon_figure(rows, terrain_name: str, path: Path) -> Path:
+    """Energy drawn (window and to cross) against prediction horizon, per scheme (thesis 5-2..5-7)."""
+    figure, axis = plt.subplots(figsize=(8, 5))
+    figure.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.9)
+    for scheme in dict.fromkeys(r["scheme"] for r in rows):
+        mine = [r for r in rows if r["scheme"] == scheme]
+        h = [r["horizon_s"] for r in mine]
+        colour = SCHEME_COLOURS.get(scheme)
+        axis.plot(h, [r["energy_drawn_J"] for r in mine], "o-", color=colour, label=f"{scheme}: drawn in the window")
+        crossed = [(r["horizon_s"], r["energy_drawn_to_cross_J"]) for r in mine if r["energy_drawn_to_cross_J"] is not None]
+        if crossed:
+            axis.plot(*zip(*crossed), "s--", color=colour, label=f"{scheme}: drawn to cross")
+        for r in mine:
+            if not r["crossed"]:
+                axis.annotate("stalls", (r["horizon_s"], r["energy_drawn_J"]), fontsize=7, textcoords="offset points", xytext=(0, 6))
+    axis.set_yscale("log")
+    axis.set_xlabel("prediction horizon [s]")
+    axis.set_ylabel("electrical energy drawn, both motors [J]")
+    axis.grid(alpha=0.3, which="both")
+    axis.legend(fontsize=8)
+    axis.set_title(f"Energy against prediction horizon on {terrain_name}", fontsize=10)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path

@@ -1,0 +1,66 @@
+"""Energy against prediction horizon (thesis 5.4, Figures 5-2 .. 5-7) for MPC-V and the economic MPC.
+
+MPC-V keeps the thesis's settings except that, for horizons beyond 8 s, the moves are blocked in
+groups of ``blocking_steps`` (0.1 s by default) so that an 18 s horizon (900 steps) stays a QP of
+180 moves; at 8 s and below every step is a free move (m = p), as in the thesis. The economic MPC
+sees ``horizon_s`` times the rated speed of road ahead.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Callable, Sequence
+
+from offroad_mpc.controllers.economic_mpc import EconomicMPC
+from offroad_mpc.controllers.mpc_voltage import MPCVoltage
+from offroad_mpc.runner import metric_settings
+from offroad_mpc.scenario import Scenario
+from offroad_mpc.simulate import simulate
+from offroad_mpc.metrics import summarize
+
+HORIZONS_S = (4.0, 6.0, 8.0, 12.0, 16.0, 18.0)
+
+
+def _case(arguments: tuple[dict[str, Any], str, float, int]) -> dict[str, Any]:
+    data, scheme, horizon_s, blocking_steps = arguments
+    scenario = Scenario.create(**data)
+    params = scenario.robot
+    period = 0.02
+    steps = int(round(horizon_s / period))
+    if scheme == "mpc_voltage":
+        controller = MPCVoltage(params, horizon=steps)
+        if steps > 400 and blocking_steps > 1:
+            from offroad_mpc.mpc import Constraints, MPCController, Weights
+
+            blocks = [blocking_steps] * (steps // blocking_steps) + ([steps % blocking_steps] if steps % blocking_steps else [])
+            old = controller.mpc
+            controller.mpc = MPCController(old.model, steps, blocks, old.weights, old.constraints)
+    else:
+        controller = EconomicMPC(params, horizon_s=horizon_s, window_s=scenario.simulation.window)
+    summary = summarize(simulate(scenario.build_plant(), controller, scenario.simulation.duration_s), metric_settings(scenario))
+    return {"scheme": scheme, "horizon_s": horizon_s, **{k: summary[k] for k in (
+        "crossed", "crossing_time_s", "energy_J", "energy_drawn_J", "energy_drawn_to_cross_J", "max_speed_mps",
+        "final_position_m", "stalled", "practicable")}}
+
+
+def horizon_study(
+    scenario: Scenario,
+    horizons_s: Sequence[float] = HORIZONS_S,
+    schemes: Sequence[str] = ("mpc_voltage", "economic_mpc"),
+    blocking_steps: int = 5,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """One row per (scheme, horizon)."""
+    data = scenario.model_dump(exclude={"base_directory"})
+    data["base_directory"] = scenario.base_directory
+    jobs = [(data, scheme, float(h), blocking_steps) for scheme in schemes for h in horizons_s]
+    workers = workers or max(1, min(2, os.cpu_count() or 1))
+    rows: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for number, row in enumerate(pool.map(_case, jobs), start=1):
+            rows.append(row)
+            if progress:
+                progress(number, len(jobs))
+    return rows
