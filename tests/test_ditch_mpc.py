@@ -86,3 +86,35 @@ def test_mpc_voltage_short_horizon_smoke(params, ditch):
         assert run["energy_balance_residual"] <= 5e-3
     assert with_preview.describe()["mean_preview_iterations"] >= 1
     assert runs[0]["energy_drawn_J"] != pytest.approx(runs[1]["energy_drawn_J"], rel=1e-6)
+
+
+def test_mpc_current_measures_chi_as_the_thesis_describes(params):
+    from offroad_mpc.controllers.mpc_voltage import MPCCurrent
+
+    controller = MPCCurrent(params, horizon=20)
+    controller.reset()
+    m = Measurement(time_s=0.0, position_m=0.0, motor_speed_rad_s=10.0, armature_current_A=0.5, armature_voltage_V=2.0, ground_speed_mps=0.07)
+    chi = controller.measured_outputs(m)
+    # S_a integrates the applied voltage over the period; chi_1 = S_a - L_a I_a / 0.98 (2-51)
+    assert chi[0] == pytest.approx(2.0 * 0.02 - 0.7e-3 * 0.5 / 0.98)
+    assert chi[1] == 10.0
+    assert controller.manipulated_variable.value == "current"
+
+
+def test_horizon_study_small(params):
+    from offroad_mpc.study.horizon import horizon_study
+
+    rows = horizon_study(Scenario(), horizons_s=(4.0, 6.0), schemes=("economic_mpc",), workers=1)
+    assert [r["horizon_s"] for r in rows] == [4.0, 6.0]
+    assert all(r["practicable"] for r in rows)
+
+
+def test_slope_grid_checks_on_two_corners():
+    from offroad_mpc.study.slope_grid import check, slope_grid
+
+    rows = slope_grid(Scenario(), downhills_deg=(-47.0,), uphills_deg=(0.0, 13.0), workers=1)
+    summary = check(rows)
+    assert summary["economic_mpc_misses_where_optimum_crosses"] == []
+    steep = rows[0]  # -47 / 0: a drop to exploit
+    assert steep["economic_mpc_drawn_to_cross_J"] <= 0.4 * steep["pid_voltage_tuned_drawn_to_cross_J"]
+    assert 0.9 <= summary["economic_over_optimum"]["max"] <= 1.2

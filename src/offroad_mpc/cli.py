@@ -51,12 +51,13 @@ def run(
     output: Annotated[Path, typer.Option(help="directory for summary.json, time series and figures")] = Path("results"),
     road_indexing: Annotated[Optional[str], typer.Option(help="position (physical, default) or time (thesis reproduction aid)")] = None,
     figures: Annotated[bool, typer.Option(help="write the PNG figures")] = True,
+    workers: Annotated[int, typer.Option(min=1, max=64, help="processes to run schemes in parallel")] = 2,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress, no table")] = False,
 ) -> None:
     """Run every control scheme on the scenario (default: the thesis ditch) and write the results."""
     from offroad_mpc.controllers.schemes import SCHEMES
     from offroad_mpc.report.outputs import SUMMARY_COLUMNS, summary_rows, write_optimum, write_summary, write_time_series
-    from offroad_mpc.runner import OPTIMUM, add_optimum_ratios, run_optimum, run_scheme
+    from offroad_mpc.runner import OPTIMUM, add_optimum_ratios, run_optimum, run_schemes_parallel
 
     started = time.perf_counter()
     scenario = _scenario(config, terrain, duration, road_indexing)
@@ -72,17 +73,16 @@ def run(
     if OPTIMUM in names or scheme is None:
         optimum = run_optimum(scenario, road)
         write_optimum(optimum, output / f"{OPTIMUM}.csv")
+    simulated = [name for name in names if name != OPTIMUM]
     with Progress(
-        TextColumn("{task.description:<20}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeElapsedColumn(),
+        TextColumn("{task.description:<20}"), BarColumn(), TextColumn("{task.completed}/{task.total} schemes"), TimeElapsedColumn(),
         console=console, disable=quiet, transient=True,
     ) as progress:
-        for name in names:
-            if name == OPTIMUM:
-                continue
-            task = progress.add_task(name, total=1.0)
-            result = run_scheme(scenario, name, road, lambda f, task=task: progress.update(task, completed=f))
+        task = progress.add_task("simulating", total=len(simulated))
+        figure_directory = str(output) if figures else None
+        for result in run_schemes_parallel(scenario, simulated, workers, lambda: progress.advance(task), figure_directory):
             results.append(result)
-            write_time_series(result.signals, output / f"{name}.csv", scenario.simulation.log_interval_s)
+            write_time_series(result.signals, output / f"{result.scheme}.csv", scenario.simulation.log_interval_s)
     summaries = [r.summary for r in results]
     if optimum is not None:
         summaries.append(optimum.summary())
@@ -91,7 +91,7 @@ def run(
     if figures:
         from offroad_mpc.report.render import render_run_figures
 
-        render_run_figures(results, road, scenario, output, optimum)
+        render_run_figures(results, road, scenario, output, optimum, per_run=False)
     if not quiet:
         table = Table(title=f"{road.describe()} — {scenario.simulation.road_indexing}-indexed road, window {scenario.simulation.window:g} s")
         for _, label in SUMMARY_COLUMNS:

@@ -100,3 +100,53 @@ def add_optimum_ratios(summaries: list[dict[str, Any]], optimum_drawn_J: float |
         drawn = summary.get("energy_drawn_to_cross_J")
         ok = optimum_drawn_J is not None and np.isfinite(optimum_drawn_J) and optimum_drawn_J > 0 and drawn is not None
         summary["energy_drawn_to_cross_over_optimum"] = float(drawn / optimum_drawn_J) if ok else None
+
+
+SLOW_FIRST = ("mpc_voltage", "mpc_current", "economic_mpc")
+"""Schemes started first when running in parallel (the longest runs)."""
+
+
+def _run_packed(arguments: tuple[dict[str, Any], str, str | None]) -> RunResult:
+    data, name, figure_directory = arguments
+    scenario = Scenario.create(**data)
+    result = run_scheme(scenario, name)
+    if figure_directory is not None:
+        from pathlib import Path
+
+        from offroad_mpc.report.render import render_run_figure
+
+        render_run_figure(result, scenario, Path(figure_directory))
+    return result
+
+
+def run_schemes_parallel(
+    scenario: Scenario,
+    schemes: Sequence[str],
+    workers: int = 2,
+    done: Callable[[], None] | None = None,
+    figure_directory: str | None = None,
+) -> list[RunResult]:
+    """Run schemes in worker processes (results in the order asked for); ``workers=1`` runs inline.
+
+    With ``figure_directory`` each run's ten-panel figure is rendered by the process that ran it.
+    """
+    data = scenario.model_dump(exclude={"base_directory"})
+    data["base_directory"] = scenario.base_directory
+    if workers <= 1 or len(schemes) <= 1:
+        results = []
+        for name in schemes:
+            results.append(_run_packed((data, name, figure_directory)))
+            if done:
+                done()
+        return results
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    order = sorted(schemes, key=lambda n: (n not in SLOW_FIRST, SLOW_FIRST.index(n) if n in SLOW_FIRST else 0))
+    finished: dict[str, RunResult] = {}
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_run_packed, (data, name, figure_directory)): name for name in order}
+        for future in as_completed(futures):
+            finished[futures[future]] = future.result()
+            if done:
+                done()
+    return [finished[name] for name in schemes]

@@ -16,8 +16,9 @@ One mechanism, :class:`PreviewMPC`, parametrised twice:
 
 Terrain preview: the load ahead depends on where the robot will be, which depends on the plan.
 Each step the controller maps the road map onto the positions of its predicted speed profile,
-solves, maps again onto the new plan's positions, and repeats until the positions agree within
-a tolerance (or an iteration limit). It reads only the map (``Preview``) and its own
+solves, maps again onto the new plan's positions, and repeats (damped by half) until the plan
+meets the loads it was computed with (or its positions move less than a tolerance, or an
+iteration limit). It reads only the map (``Preview``) and its own
 predictions, never the simulation's future. ``preview=False`` is the ablation that holds the
 present load over the horizon.
 """
@@ -126,6 +127,7 @@ class PreviewMPC(Controller):
         self.use_preview = bool(preview)
         self.preview_iterations = int(preview_iterations)
         self.position_tolerance_m = float(position_tolerance_m)
+        self.relaxation = 0.5
         model = MPCModel.create(design.model, sample_time=self.period_s, manipulated=list(design.manipulated),
                                 measured_disturbances=list(design.measured_disturbances),
                                 unmeasured_disturbances=list(design.unmeasured_disturbances))
@@ -142,12 +144,14 @@ class PreviewMPC(Controller):
         self.reference = np.array(design.references)
         self.last_info = None
         self.preview_iterations_used: list[int] = []
+        self.preview_converged: list[bool] = []
         self._voltage_integral = 0.0
 
     def reset(self) -> None:
         self.mpc.reset(previous_input=[self.design.mv_target])
         self.last_info = None
         self.preview_iterations_used = []
+        self.preview_converged = []
         self._voltage_integral = 0.0
 
     def measured_outputs(self, measurement: Measurement) -> np.ndarray:
@@ -180,15 +184,24 @@ class PreviewMPC(Controller):
             speeds = np.concatenate([[measurement.motor_speed_rad_s], planned[1:], planned[-1:]])
         loads, positions = self.loads.loads(measurement, preview, speeds)
         used = 1
+        converged = False
         for used in range(1, self.preview_iterations):
             _, trial = self._solve(y, loads, False)
-            speeds = np.concatenate([[measurement.motor_speed_rad_s], trial.predicted_outputs[:, speed_output]])
-            new_loads, new_positions = self.loads.loads(measurement, preview, speeds)
-            if np.max(np.abs(new_positions - positions)) <= self.position_tolerance_m:
-                break  # the plan's positions reproduce the loads it was computed with
-            loads, positions = new_loads, new_positions
+            planned = np.concatenate([[measurement.motor_speed_rad_s], trial.predicted_outputs[:, speed_output]])
+            planned_loads, planned_positions = self.loads.loads(measurement, preview, planned)
+            # agreement: the plan meets the same loads it was computed with (the load is piecewise
+            # constant along the road, so far-ahead position drift that crosses no slope edge does
+            # not matter), or its positions move less than the tolerance
+            if np.max(np.abs(planned_loads - loads)) <= 1e-12 or np.max(np.abs(planned_positions - positions)) <= self.position_tolerance_m:
+                converged = True
+                break
+            # damped fixed-point iteration: plans that react to the load they are given tend to
+            # overshoot (brake later -> faster -> the drop comes earlier -> brake earlier ...)
+            speeds = self.relaxation * planned + (1.0 - self.relaxation) * speeds
+            loads, positions = self.loads.loads(measurement, preview, speeds)
         move, info = self._solve(y, loads, True)
         self.preview_iterations_used.append(used)
+        self.preview_converged.append(converged)
         self.last_info = info
         return float(move[0])
 
@@ -206,6 +219,9 @@ class PreviewMPC(Controller):
             "preview": self.use_preview,
             "preview_iterations_max": self.preview_iterations,
             "mean_preview_iterations": float(np.mean(self.preview_iterations_used)) if self.preview_iterations_used else None,
+            "preview_converged_fraction": float(np.mean(self.preview_converged)) if self.preview_converged else None,
+            "position_tolerance_m": self.position_tolerance_m,
+            "relaxation": self.relaxation,
         }
 
 

@@ -10,18 +10,24 @@ import numpy as np
 from offroad_mpc.report.figures import overlay_figure, ten_panel_figure
 
 
-def render_run_figures(results: Sequence, road, scenario, output: Path, optimum=None) -> list[Path]:
-    """Write ``<scheme>.png`` for each run and ``comparison.png``; return the paths."""
+def render_run_figure(result, scenario, output: Path) -> Path:
+    """Write ``<scheme>.png``, the ten-panel figure of one run."""
+    s = result.summary
+    status = "crossed" if s["crossed"] else "did not cross"
+    title = (
+        f"{result.scheme} on {result.trajectory.plant.terrain.name} ({scenario.simulation.road_indexing}-indexed): "
+        f"{status}, {s['energy_J']:.1f} J ({s['energy_drawn_J']:.1f} J drawn) in {s['window_s']:g} s"
+    )
+    return ten_panel_figure(result.signals, title, output / f"{result.scheme}.png", s["crossing_time_s"])
+
+
+def render_run_figures(results: Sequence, road, scenario, output: Path, optimum=None, per_run: bool = True) -> list[Path]:
+    """Write ``<scheme>.png`` for each run (unless ``per_run`` is False), ``optimum.png`` and
+    ``comparison.png``; return the paths."""
     paths = []
     indexing = scenario.simulation.road_indexing
-    for result in results:
-        s = result.summary
-        status = "crossed" if s["crossed"] else "did not cross"
-        title = (
-            f"{result.scheme} on {road.name} ({indexing}-indexed): {status}, "
-            f"{s['energy_J']:.1f} J ({s['energy_drawn_J']:.1f} J drawn) in {s['window_s']:g} s"
-        )
-        paths.append(ten_panel_figure(result.signals, title, output / f"{result.scheme}.png", s["crossing_time_s"]))
+    if per_run:
+        paths.extend(render_run_figure(result, scenario, output) for result in results)
     positions = np.linspace(0.0, road.finish_m * 1.1, 400)
     elevation = (positions, np.asarray(road.elevation_at(positions)))
     runs = [(r.scheme, r.signals) for r in results]
