@@ -21,7 +21,7 @@ app = typer.Typer(
 )
 console = Console(stderr=True)
 # a wide table even when piped: the summary has thirteen columns
-stdout = Console(width=None if sys.stdout.isatty() else 160)
+stdout = Console(width=None if sys.stdout.isatty() else 180)
 
 
 def _scenario(config: Optional[Path], terrain: Optional[str], duration: Optional[float], road_indexing: Optional[str]):
@@ -70,7 +70,8 @@ def run(
     output.mkdir(parents=True, exist_ok=True)
     results = []
     optimum = None
-    if OPTIMUM in names or scheme is None:
+    # the optimum is defined on the physical road; the time-indexed road has no position profile
+    if (OPTIMUM in names or scheme is None) and scenario.simulation.road_indexing == "position":
         optimum = run_optimum(scenario, road)
         write_optimum(optimum, output / f"{OPTIMUM}.csv")
     simulated = [name for name in names if name != OPTIMUM]
