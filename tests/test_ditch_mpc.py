@@ -85,6 +85,8 @@ def test_mpc_voltage_short_horizon_smoke(params, ditch):
     for run in runs:
         assert run["energy_balance_residual"] <= 5e-3
     assert with_preview.describe()["mean_preview_iterations"] >= 1
+    # the move-agreement test settles the preview iteration on most steps
+    assert with_preview.describe()["preview_converged_fraction"] >= 0.5
     assert runs[0]["energy_drawn_J"] != pytest.approx(runs[1]["energy_drawn_J"], rel=1e-6)
 
 

@@ -271,3 +271,20 @@ def test_bad_designs_give_clear_errors(arguments, needle):
         return
     with pytest.raises(InputError, match=needle):
         MPCController(model, **settings)
+
+
+def test_trial_then_commit_equals_a_committed_step():
+    runs = []
+    for mode in ("direct", "trial"):
+        controller, state, reference, preview, target, previous = random_problem(2)
+        controller.reset(previous_input=previous)
+        y = controller.model.C @ state
+        if mode == "direct":
+            controller.step(measured_outputs=y, reference=reference, measured_disturbance=preview, input_target=target)
+        else:
+            controller.step(measured_outputs=y, reference=reference * 3, measured_disturbance=preview, input_target=target, commit=False)
+            _, info = controller.step(measured_outputs=y, reference=reference, measured_disturbance=preview, input_target=target, commit=False)
+            controller.commit(info)
+        move, _ = controller.step(measured_outputs=y, reference=reference, measured_disturbance=preview, input_target=target)
+        runs.append(move)
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-9)

@@ -17,8 +17,8 @@ One mechanism, :class:`PreviewMPC`, parametrised twice:
 Terrain preview: the load ahead depends on where the robot will be, which depends on the plan.
 Each step the controller maps the road map onto the positions of its predicted speed profile,
 solves, maps again onto the new plan's positions, and repeats (damped by half) until the plan
-meets the loads it was computed with (or its positions move less than a tolerance, or an
-iteration limit). It reads only the map (``Preview``) and its own
+meets the loads it was computed with or the move to apply stops changing (to 1e-4 of its range),
+or an iteration limit. It reads only the map (``Preview``) and its own
 predictions, never the simulation's future. ``preview=False`` is the ablation that holds the
 present load over the horizon.
 """
@@ -128,6 +128,7 @@ class PreviewMPC(Controller):
         self.preview_iterations = int(preview_iterations)
         self.position_tolerance_m = float(position_tolerance_m)
         self.relaxation = 0.5
+        self.move_tolerance = 1e-4 * design.mv_limit  # 0.43 mV for MPC-V, 0.8 mA for MPC-I
         model = MPCModel.create(design.model, sample_time=self.period_s, manipulated=list(design.manipulated),
                                 measured_disturbances=list(design.measured_disturbances),
                                 unmeasured_disturbances=list(design.unmeasured_disturbances))
@@ -183,27 +184,33 @@ class PreviewMPC(Controller):
             planned = self.last_info.predicted_outputs[:, speed_output]  # start from the previous plan, shifted
             speeds = np.concatenate([[measurement.motor_speed_rad_s], planned[1:], planned[-1:]])
         loads, positions = self.loads.loads(measurement, preview, speeds)
-        used = 1
         converged = False
-        for used in range(1, self.preview_iterations):
+        previous_move = None
+        for used in range(1, self.preview_iterations + 1):
             _, trial = self._solve(y, loads, False)
             planned = np.concatenate([[measurement.motor_speed_rad_s], trial.predicted_outputs[:, speed_output]])
             planned_loads, planned_positions = self.loads.loads(measurement, preview, planned)
-            # agreement: the plan meets the same loads it was computed with (the load is piecewise
-            # constant along the road, so far-ahead position drift that crosses no slope edge does
-            # not matter), or its positions move less than the tolerance
-            if np.max(np.abs(planned_loads - loads)) <= 1e-12 or np.max(np.abs(planned_positions - positions)) <= self.position_tolerance_m:
+            # Agreement: the plan meets the loads it was computed with, or the move to apply no
+            # longer changes. Only the first move is applied, and plans that differ only in when
+            # they meet a slope edge far ahead can alternate for ever (a 2-cycle) with the same
+            # first move: the far future of the plan is re-planned at every step anyway.
+            if np.max(np.abs(planned_loads - loads)) <= 1e-12 or (
+                previous_move is not None and abs(float(trial.move[0]) - previous_move) <= self.move_tolerance
+            ):
                 converged = True
                 break
-            # damped fixed-point iteration: plans that react to the load they are given tend to
+            previous_move = float(trial.move[0])
+            if used == self.preview_iterations:
+                break
+            # damped fixed-point step: plans that react to the load they are given tend to
             # overshoot (brake later -> faster -> the drop comes earlier -> brake earlier ...)
             speeds = self.relaxation * planned + (1.0 - self.relaxation) * speeds
             loads, positions = self.loads.loads(measurement, preview, speeds)
-        move, info = self._solve(y, loads, True)
+        self.mpc.commit(trial)
         self.preview_iterations_used.append(used)
         self.preview_converged.append(converged)
-        self.last_info = info
-        return float(move[0])
+        self.last_info = trial
+        return float(trial.move[0])
 
     def describe(self) -> dict[str, object]:
         d = self.design
@@ -220,7 +227,7 @@ class PreviewMPC(Controller):
             "preview_iterations_max": self.preview_iterations,
             "mean_preview_iterations": float(np.mean(self.preview_iterations_used)) if self.preview_iterations_used else None,
             "preview_converged_fraction": float(np.mean(self.preview_converged)) if self.preview_converged else None,
-            "position_tolerance_m": self.position_tolerance_m,
+            "move_tolerance": self.move_tolerance,
             "relaxation": self.relaxation,
         }
 

@@ -619,16 +619,27 @@ class MPCController:
             _prediction=self._prediction,
             _result=result,
         )
-        if not commit:
-            return move, info
-        # --- advance the estimator: x(k+1|k)
-        self._x = self.dist.A @ x + self.dist.B_mv @ move + (self.dist.B_md @ preview[0] if model.nv else 0.0)
-        self._u_prev = move
-        self._plan = decision
-        self._last_unconstrained = unconstrained or fallback or (
+        if commit:
+            self.commit(info)
+        return move, info
+
+    def commit(self, info: StepInfo) -> None:
+        """Apply a (trial) step: advance the estimator to x(k+1|k) with its move and preview.
+
+        ``step(..., commit=True)`` does this itself; call it after trial solves
+        (``commit=False``) to apply the one that was chosen without solving again.
+        """
+        move = info.move
+        preview = info._preview
+        self._x = self.dist.A @ info.state_estimate + self.dist.B_mv @ move + (
+            self.dist.B_md @ preview[0] if self.model.nv else 0.0
+        )
+        self._u_prev = move.copy()
+        self._plan = info._decision
+        result = info._result
+        self._last_unconstrained = info.unconstrained or info.fallback or (
             result is not None and len(result.active_rows) == 0 and len(result.active_bounds) == 0
         )
-        return move, info
 
     def _fallback_plan(self) -> np.ndarray:
         """The previous plan shifted one step (the last block held), or the previous input."""
