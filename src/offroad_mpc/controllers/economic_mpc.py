@@ -8,6 +8,7 @@ quasi-static motor model of :mod:`offroad_mpc.optimal`: the objective is the ele
 minimum speed. Where the window ends before the finish, the plan must end at least at the average
 speed still needed to reach the finish within the time window (between the minimum and the rated
 speed): a terminal constraint, without which every plan would coast to a stop at the window's end.
+When that speed is out of reach (the window ends on a climb) the re-plan drops it.
 Between re-plans the voltage of the plan at the current position is applied, corrected by the
 speed error (the quasi-static model neglects the inductance and the regularised frictions).
 
@@ -74,6 +75,7 @@ class EconomicMPC(Controller):
         self._plan_speeds: np.ndarray | None = None
         self._plan_voltages: np.ndarray | None = None
         self.replans = 0
+        self.relaxed_replans = 0
         self.infeasible_replans = 0
 
     def _replan(self, measurement: Measurement, preview: Preview) -> None:
@@ -102,6 +104,11 @@ class EconomicMPC(Controller):
             terminal = np.where(planner.speeds >= needed - 1e-9, 0.0, np.inf)
         index = planner.plan(slopes, start, terminal=terminal)
         self.replans += 1
+        if index is None and terminal is not None:
+            # the terminal speed is out of reach (the window ends on a climb): relax it rather
+            # than keep a stale plan
+            self.relaxed_replans += 1
+            index = planner.plan(slopes, start)
         if index is None:
             self.infeasible_replans += 1
             return  # keep the previous plan (or the fallback below)
@@ -136,5 +143,6 @@ class EconomicMPC(Controller):
             "minimum_speed_mps": self.planner.minimum_speed,
             "speed_gain_V_per_mps": self.speed_gain,
             "replans": self.replans,
+            "relaxed_replans": self.relaxed_replans,
             "infeasible_replans": self.infeasible_replans,
         }
