@@ -37,6 +37,7 @@ from offroad_mpc.params import RobotParams  # noqa: E402
 
 HORIZON = 400
 TS = 0.02
+BENCH_REFERENCE = (RobotParams().rated_motor_speed_rad_s, 0.25)
 
 
 def thesis_mpc_v(params: RobotParams, horizon: int = HORIZON) -> MPCController:
@@ -76,10 +77,10 @@ def run_ours(params: RobotParams, steps: int):
 
 def agreement(controller, records, every: int) -> tuple[float, int, int]:
     built = reference_problem(controller)
-    p, ny = controller.horizon, controller.model.ny
-    reference = np.tile([controller_reference(controller)], (p, 1))
+    p = controller.horizon
+    reference = np.tile(BENCH_REFERENCE, (p, 1))
     worst, checked, slack_steps = 0.0, 0, 0
-    for k, (state, previous, preview, move, info) in enumerate(records):
+    for k, (state, previous, preview, move, _) in enumerate(records):
         if k % every:
             continue
         expected, slack, status = solve_reference(controller, state, previous, preview, reference, np.zeros((p, 1)), built=built)
@@ -91,11 +92,6 @@ def agreement(controller, records, every: int) -> tuple[float, int, int]:
     return worst, checked, slack_steps
 
 
-def controller_reference(controller) -> list[float]:
-    return list(BENCH_REFERENCE)
-
-
-BENCH_REFERENCE = (RobotParams().rated_motor_speed_rad_s, 0.25)
 
 
 def run_cvxpy(controller, records, solver: str, samples: int) -> tuple[float | None, str]:

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from scipy import linalg, signal
+from scipy import linalg
 from scipy.integrate import solve_ivp
 
 import control

@@ -127,7 +127,6 @@ def test_current_converter_tracks_its_reference_and_reports_voltage_saturation(p
 
 
 def test_gearbox_and_rolling_losses_are_never_negative(params):
-    plant = Plant(params, Terrain.from_segments([(10.0, 0.0)]))
     for slope in np.radians([-47, -13, -1, 0, 1, 13, 30]):
         for w in np.linspace(-300, 300, 121):
             state = np.array([1.0, w, 0.0])

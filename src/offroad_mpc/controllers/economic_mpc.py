@@ -20,6 +20,8 @@ plan is the energy-optimal crossing itself (principle of optimality), which is t
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from offroad_mpc.controllers.base import Controller, Measurement, Preview
@@ -77,8 +79,16 @@ class EconomicMPC(Controller):
         self.replans = 0
         self.relaxed_replans = 0
         self.infeasible_replans = 0
+        self.replan_times: list[float] = []
 
     def _replan(self, measurement: Measurement, preview: Preview) -> None:
+        started = time.perf_counter()
+        try:
+            self._replan_inner(measurement, preview)
+        finally:
+            self.replan_times.append(time.perf_counter() - started)
+
+    def _replan_inner(self, measurement: Measurement, preview: Preview) -> None:
         planner = self.planner
         reach = self.horizon_s * self.params.rated_speed_mps
         remaining = preview.finish_m - measurement.position_m
@@ -144,5 +154,7 @@ class EconomicMPC(Controller):
             "speed_gain_V_per_mps": self.speed_gain,
             "replans": self.replans,
             "relaxed_replans": self.relaxed_replans,
+            "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
+            "replan_time_max_ms": float(np.max(self.replan_times) * 1e3) if self.replan_times else None,
             "infeasible_replans": self.infeasible_replans,
         }

@@ -146,6 +146,7 @@ class PreviewMPC(Controller):
         self.last_info = None
         self.preview_iterations_used: list[int] = []
         self.preview_converged: list[bool] = []
+        self.step_solve_times: list[float] = []
         self._voltage_integral = 0.0
 
     def reset(self) -> None:
@@ -153,6 +154,7 @@ class PreviewMPC(Controller):
         self.last_info = None
         self.preview_iterations_used = []
         self.preview_converged = []
+        self.step_solve_times = []
         self._voltage_integral = 0.0
 
     def measured_outputs(self, measurement: Measurement) -> np.ndarray:
@@ -186,8 +188,10 @@ class PreviewMPC(Controller):
         loads, positions = self.loads.loads(measurement, preview, speeds)
         converged = False
         previous_move = None
+        solve_time = 0.0
         for used in range(1, self.preview_iterations + 1):
             _, trial = self._solve(y, loads, False)
+            solve_time += trial.solve_time_s
             planned = np.concatenate([[measurement.motor_speed_rad_s], trial.predicted_outputs[:, speed_output]])
             planned_loads, planned_positions = self.loads.loads(measurement, preview, planned)
             # Agreement: the plan meets the loads it was computed with, or the move to apply no
@@ -207,6 +211,7 @@ class PreviewMPC(Controller):
             speeds = self.relaxation * planned + (1.0 - self.relaxation) * speeds
             loads, positions = self.loads.loads(measurement, preview, speeds)
         self.mpc.commit(trial)
+        self.step_solve_times.append(solve_time)
         self.preview_iterations_used.append(used)
         self.preview_converged.append(converged)
         self.last_info = trial
@@ -228,6 +233,8 @@ class PreviewMPC(Controller):
             "mean_preview_iterations": float(np.mean(self.preview_iterations_used)) if self.preview_iterations_used else None,
             "preview_converged_fraction": float(np.mean(self.preview_converged)) if self.preview_converged else None,
             "move_tolerance": self.move_tolerance,
+            "step_solve_time_median_ms": float(np.median(self.step_solve_times) * 1e3) if self.step_solve_times else None,
+            "step_solve_time_max_ms": float(np.max(self.step_solve_times) * 1e3) if self.step_solve_times else None,
             "relaxation": self.relaxation,
         }
 

@@ -32,7 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from offroad_mpc.errors import InputError
-from offroad_mpc.estimation import DisturbanceModel, KalmanGain, augment_with_disturbances, kalman_gain
+from offroad_mpc.estimation import KalmanGain, augment_with_disturbances, kalman_gain
 from offroad_mpc.lti import structure, velocity_form
 from offroad_mpc.mpc.model import MPCModel
 from offroad_mpc.mpc.prediction import Prediction, blocking_matrix, build_lti_prediction, build_prediction

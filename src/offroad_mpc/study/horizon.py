@@ -31,7 +31,7 @@ def _case(arguments: tuple[dict[str, Any], str, float, int]) -> dict[str, Any]:
     if scheme == "mpc_voltage":
         controller = MPCVoltage(params, horizon=steps)
         if steps > 400 and blocking_steps > 1:
-            from offroad_mpc.mpc import Constraints, MPCController, Weights
+            from offroad_mpc.mpc import MPCController
 
             blocks = [blocking_steps] * (steps // blocking_steps) + ([steps % blocking_steps] if steps % blocking_steps else [])
             old = controller.mpc

@@ -14,7 +14,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from offroad_mpc.runner import metric_settings, run_optimum
+from offroad_mpc.runner import run_optimum
 from offroad_mpc.scenario import Scenario, TerrainSpec
 
 SCHEMES = ("economic_mpc", "pid_voltage", "pid_voltage_tuned")
