@@ -118,3 +118,18 @@ def test_analyze_text_and_json():
     # the printed (5-5) denominator z^2 - 0.566 z + 0.132
     assert thesis["denominator"] == pytest.approx([1.0, -0.566, 0.132], abs=1e-3)
     assert data["discrete_pid"][0]["denominator"] == [1.0, -1.0, 0.0] or data["discrete_pid"][0]["denominator"] == [1.0, -1.0]
+
+
+def test_run_reports_the_optimum_and_the_ratio(tmp_path):
+    result = cli("run", "--scheme", "economic_mpc", "--scheme", "optimum", "--output", str(tmp_path), "-q", "--no-figures")
+    assert result.returncode == 0, result.stderr
+    runs = {r["scheme"]: r for r in json.loads((tmp_path / "summary.json").read_text())["runs"]}
+    contract = {"scheme", "manipulated_variable", "crossed", "crossing_time_s", "energy_J", "energy_drawn_J",
+                "energy_to_cross_J", "energy_drawn_to_cross_J", "peak_power_W", "max_speed_mps", "final_position_m",
+                "saturation_time_s", "stalled", "practicable", "energy_balance_residual"}
+    for run in runs.values():
+        assert contract <= set(run)
+    assert runs["optimum"]["energy_drawn_to_cross_over_optimum"] == pytest.approx(1.0)
+    assert 0.9 < runs["economic_mpc"]["energy_drawn_to_cross_over_optimum"] <= 1.05
+    header = (tmp_path / "optimum.csv").read_text().splitlines()[0]
+    assert header == "position_m,speed_mps,time_s,armature_voltage_V,armature_current_A"
