@@ -133,3 +133,18 @@ def test_run_reports_the_optimum_and_the_ratio(tmp_path):
     assert 0.9 < runs["economic_mpc"]["energy_drawn_to_cross_over_optimum"] <= 1.05
     header = (tmp_path / "optimum.csv").read_text().splitlines()[0]
     assert header == "position_m,speed_mps,time_s,armature_voltage_V,armature_current_A"
+
+
+def test_schedule_export_and_replay_through_the_cli(tmp_path):
+    result = cli("schedule", "--from", "pid_voltage_tuned", "--no-robustness", "--output", str(tmp_path), "-q")
+    assert result.returncode == 0, result.stderr
+    file = tmp_path / "schedule_pid_voltage_tuned.json"
+    assert file.exists() and (tmp_path / "schedule_pid_voltage_tuned.csv").exists()
+    config = tmp_path / "replay.toml"
+    config.write_text(f'[schemes.schedule]\nfile = "{file}"\nencoder_resolution_m = 0.0005\n')
+    run = cli("run", "--config", str(config), "--scheme", "schedule", "--output", str(tmp_path / "out"), "-q", "--no-figures")
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())["runs"][0]
+    assert summary["scheme"] == "schedule" and summary["crossed"]
+    bad = cli("schedule", "--from", "nothing", "--output", str(tmp_path), "-q")
+    assert bad.returncode == 2 and "unknown" in bad.stderr

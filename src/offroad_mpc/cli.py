@@ -55,14 +55,14 @@ def run(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress, no table")] = False,
 ) -> None:
     """Run every control scheme on the scenario (default: the thesis ditch) and write the results."""
-    from offroad_mpc.controllers.schemes import SCHEMES
+    from offroad_mpc.controllers.schemes import OPTIONAL_SCHEMES, SCHEMES
     from offroad_mpc.report.outputs import SUMMARY_COLUMNS, summary_rows, write_optimum, write_summary, write_time_series
     from offroad_mpc.runner import OPTIMUM, add_optimum_ratios, run_optimum, run_schemes_parallel
 
     started = time.perf_counter()
     scenario = _scenario(config, terrain, duration, road_indexing)
-    known = [*SCHEMES, OPTIMUM]
-    names = list(dict.fromkeys(scheme)) if scheme else known
+    known = [*SCHEMES, OPTIMUM, *OPTIONAL_SCHEMES]
+    names = list(dict.fromkeys(scheme)) if scheme else [*SCHEMES, OPTIMUM]
     for name in names:
         if name not in known:
             raise InputError(f"--scheme {name!r} is unknown; choose from {', '.join(known)}")
@@ -228,6 +228,45 @@ def slope_grid_command(
     if not quiet:
         stdout.print(markdown(rows))
         stdout.print(json.dumps(summary, indent=2))
+
+
+@app.command()
+def schedule(
+    from_scheme: Annotated[str, typer.Option("--from", help="scheme whose command becomes the schedule")] = "economic_mpc",
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="ditch, ramp-47-13, ditch:DOWN,UP, a CSV ...")] = None,
+    output: Annotated[Path, typer.Option(help="directory for the schedule and the robustness table")] = Path("results"),
+    encoder_resolution: Annotated[float, typer.Option(min=1e-6, max=0.1, help="encoder resolution [m per count]")] = 5e-4,
+    robustness_check: Annotated[bool, typer.Option("--robustness/--no-robustness", help="replay on varied robots")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Export a run's command against travelled distance (CSV + JSON) and test it on varied robots."""
+    import json
+
+    from offroad_mpc.controllers.schemes import SCHEMES
+    from offroad_mpc.report.outputs import atomic_write_text
+    from offroad_mpc.runner import run_scheme
+    from offroad_mpc.schedule import schedule_from_trajectory
+    from offroad_mpc.study.schedule_robustness import markdown, robustness
+
+    if from_scheme not in SCHEMES:
+        raise InputError(f"--from {from_scheme!r} is unknown; choose from {', '.join(SCHEMES)}")
+    scenario = _scenario(config, terrain, None, None)
+    result = run_scheme(scenario, from_scheme)
+    made = schedule_from_trajectory(result.trajectory, float(result.trajectory.controller_settings["period_s"]),
+                                    scenario.to_dict())
+    output.mkdir(parents=True, exist_ok=True)
+    csv_path, json_path = made.write(output, f"schedule_{from_scheme}")
+    if not quiet:
+        stdout.print(f"schedule of {from_scheme}: {len(made.distance_m)} rows over {made.distance_m[-1]:.3f} m, "
+                     f"command in {made.unit}; written to {csv_path} and {json_path}")
+    if robustness_check:
+        rows = robustness(scenario, made, encoder_resolution)
+        atomic_write_text(output / f"schedule_{from_scheme}_robustness.json", json.dumps(rows, indent=2) + "\n")
+        table = markdown(rows, from_scheme)
+        atomic_write_text(output / f"schedule_{from_scheme}_robustness.md", table + "\n")
+        if not quiet:
+            stdout.print(table)
 
 
 @app.command()

@@ -48,6 +48,12 @@ def run_scheme(
     settings = dict(scenario.schemes.get(scheme, {}))
     if scheme == "economic_mpc":
         settings.setdefault("window_s", scenario.simulation.window)  # it plans to finish in the window
+    if scheme == "schedule" and isinstance(settings.get("file"), str) and scenario.base_directory:
+        from pathlib import Path
+
+        file = Path(settings["file"])
+        if not file.is_absolute():
+            settings["file"] = str(Path(scenario.base_directory) / file)  # relative to the scenario file
     controller = build_controller(scheme, scenario.robot, settings)
     trajectory = simulate(scenario.build_plant(road), controller, scenario.simulation.duration_s, progress)
     return RunResult(scheme, trajectory, signals(trajectory), summarize(trajectory, metric_settings(scenario)))

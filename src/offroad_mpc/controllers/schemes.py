@@ -195,6 +195,21 @@ def _economic_mpc(params: RobotParams, values: dict[str, Any]) -> Controller:
                        window_s=window)
 
 
+class ScheduleSettings(_Settings):
+    """Replay of a distance-indexed schedule file (``offroad-mpc schedule`` writes them)."""
+
+    file: str = Field(..., min_length=1)
+    encoder_resolution_m: float = Field(5e-4, gt=0, le=0.1)
+
+
+def _schedule(params: RobotParams, values: dict[str, Any]) -> Controller:
+    from offroad_mpc.controllers.schedule_replay import ScheduleReplay
+    from offroad_mpc.schedule import Schedule
+
+    s = _validated(ScheduleSettings, "schedule", values)
+    return ScheduleReplay(Schedule.read(s.file), s.encoder_resolution_m)
+
+
 SchemeFactory = Callable[[RobotParams, dict[str, Any]], Controller]
 
 SCHEMES: dict[str, SchemeFactory] = {
@@ -210,8 +225,15 @@ SCHEMES: dict[str, SchemeFactory] = {
 """Every scheme `offroad-mpc run` knows, in report order."""
 
 
+OPTIONAL_SCHEMES: dict[str, SchemeFactory] = {
+    "schedule": _schedule,
+}
+"""Schemes that need settings (a file) and are run only when asked for."""
+
+
 def build_controller(scheme: str, params: RobotParams, settings: dict[str, Any] | None = None) -> Controller:
     """Instantiate a scheme by name with optional setting overrides."""
-    if scheme not in SCHEMES:
-        raise InputError(f"scheme = {scheme!r} is unknown; choose from {', '.join(SCHEMES)}")
-    return SCHEMES[scheme](params, dict(settings or {}))
+    factories = {**SCHEMES, **OPTIONAL_SCHEMES}
+    if scheme not in factories:
+        raise InputError(f"scheme = {scheme!r} is unknown; choose from {', '.join(factories)}")
+    return factories[scheme](params, dict(settings or {}))
