@@ -269,6 +269,74 @@ def schedule(
             stdout.print(table)
 
 
+@app.command("synthesize-log")
+def synthesize_log(
+    output: Annotated[Path, typer.Option(help="CSV file to write")] = Path("results/synthetic_log.csv"),
+    scheme: Annotated[str, typer.Option(help="the scheme that drives the simulated robot")] = "pid_voltage_tuned",
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file: the (perturbed) robot of the log")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="ditch, ramp-47-13, ...")] = None,
+    sample_period: Annotated[float, typer.Option(min=1e-4, max=1.0, help="log sample period [s]")] = 0.01,
+    seed: Annotated[int, typer.Option(help="noise seed")] = 0,
+    bidirectional: Annotated[bool, typer.Option(help="a current sensor that reads negative currents (the X80's does not)")] = False,
+) -> None:
+    """Write a SYNTHETIC robot log (simulated, with a sensor model) to try compare/identify on."""
+    from offroad_mpc.controllers.schemes import SCHEMES
+    from offroad_mpc.logs import SensorModel, log_from_trajectory, write_log
+    from offroad_mpc.runner import run_scheme
+
+    if scheme not in SCHEMES:
+        raise InputError(f"--scheme {scheme!r} is unknown; choose from {', '.join(SCHEMES)}")
+    scenario = _scenario(config, terrain, None, None)
+    result = run_scheme(scenario, scheme)
+    sensor = SensorModel(unidirectional_current=not bidirectional, sample_period_s=sample_period)
+    log = sensor.measure(log_from_trajectory(result.trajectory, sample_period), seed=seed)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    write_log(log, output, note=f"scheme {scheme}, robot {scenario.robot.model_dump()}")
+    stdout.print(f"synthetic log of {scheme}: {len(log)} samples written to {output}")
+
+
+@app.command()
+def identify(
+    logs: Annotated[list[Path], typer.Argument(help="one or more CSV logs")],
+    mapping: Annotated[Optional[Path], typer.Option(help="TOML [log] table mapping columns and units")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML: the known parameters and the road of the logs")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="road the logs were recorded on")] = None,
+    output: Annotated[Path, typer.Option(help="directory for identified.toml and identification.json")] = Path("results"),
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Estimate R_a, K_a, J_eff, b and f from logs (least squares) and write a scenario file."""
+    import json
+
+    from offroad_mpc.identify import identify as run_identification
+    from offroad_mpc.identify import scenario_toml
+    from offroad_mpc.logs import LogMapping, read_log
+    from offroad_mpc.report.outputs import atomic_write_text
+
+    scenario = _scenario(config, terrain, None, None)
+    columns = LogMapping.load(mapping)
+    read = [read_log(path, columns, scenario.robot.gear_ratio) for path in logs]
+    road = scenario.build_terrain()
+    result = run_identification(read, scenario.robot, road)
+    output.mkdir(parents=True, exist_ok=True)
+    robot = result.robot(scenario.robot)
+    atomic_write_text(output / "identified.toml", scenario_toml(robot, road, ", ".join(str(p) for p in logs)))
+    report = {**result.to_dict(), "logs": [str(p) for p in logs], "synthetic": [log.synthetic for log in read]}
+    atomic_write_text(output / "identification.json", json.dumps(report, indent=2) + "\n")
+    if not quiet:
+        table = Table(title="identified parameters (95 % statistical interval; systematic = filter-window sensitivity)")
+        for column in ("parameter", "estimate", "95 % interval", "systematic"):
+            table.add_column(column)
+        for name, e in result.estimates.items():
+            table.add_row(name, f"{e.value:.5g}", f"[{e.low:.5g}, {e.high:.5g}]", f"{e.systematic:.2g}")
+        stdout.print(table)
+        stdout.print(f"samples {result.samples}, R^2 {result.r_squared}")
+        for note in result.notes:
+            stdout.print(f"- {note}")
+        if any(log.synthetic for log in read):
+            stdout.print("note: the log is SYNTHETIC (made by the tool from a simulation), not a measurement")
+        stdout.print(f"scenario with the identified robot: {output / 'identified.toml'} (offroad-mpc run --config ...)")
+
+
 @app.command()
 def analyze(
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot parameters)")] = None,
