@@ -127,3 +127,20 @@ def test_identify_cli_writes_a_scenario_run_accepts(tmp_path):
     assert run.returncode == 0, run.stderr
     missing = cli("identify", str(tmp_path / "nothing.csv"), "-q")
     assert missing.returncode == 2 and "cannot read" in missing.stderr
+
+
+def test_compare_same_robot_near_zero_error_and_a_clear_error_for_another(perturbed, tmp_path):
+    from offroad_mpc.compare import compare, comparison_figure
+
+    base, other = perturbed
+    quiet_sensor = SensorModel(current_noise_A=0.0, voltage_noise_V=0.0, speed_noise_rad_s=0.0)
+    log = quiet_sensor.measure(log_from_trajectory(run_scheme(base, "economic_mpc").trajectory))
+    same = compare(log, base)
+    assert same.rmse["distance_m"] < 0.01 and same.rmse["motor_speed_rad_s"] < 1.0
+    assert same.energy["simulation_as_measured"] == pytest.approx(same.energy["log_as_measured"], rel=0.02)
+    # the unidirectional sensor hides the regenerated energy: as measured > true
+    assert same.energy["simulation_as_measured"] > same.energy["simulation_true"]
+    different = compare(log, other)
+    assert different.rmse["distance_m"] > 50 * same.rmse["distance_m"]
+    assert different.rmse["motor_speed_rad_s"] > 20 * same.rmse["motor_speed_rad_s"]
+    assert comparison_figure(same, tmp_path / "c.png", "test").stat().st_size > 10_000

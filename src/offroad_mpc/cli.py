@@ -337,6 +337,37 @@ def identify(
         stdout.print(f"scenario with the identified robot: {output / 'identified.toml'} (offroad-mpc run --config ...)")
 
 
+@app.command("compare")
+def compare_command(
+    log_file: Annotated[Path, typer.Argument(help="robot log (CSV)")],
+    mapping: Annotated[Optional[Path], typer.Option(help="TOML [log] table mapping columns and units")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML: the robot and road of the log")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="road the log was recorded on")] = None,
+    output: Annotated[Path, typer.Option(help="directory for comparison.json and comparison_log.png")] = Path("results"),
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Replay a log's voltage on the simulated robot and compare (RMSE per signal, energies, overlays)."""
+    import json
+
+    from offroad_mpc.compare import compare, comparison_figure
+    from offroad_mpc.logs import LogMapping, read_log
+    from offroad_mpc.report.outputs import atomic_write_text
+
+    scenario = _scenario(config, terrain, None, None)
+    log = read_log(log_file, LogMapping.load(mapping), scenario.robot.gear_ratio)
+    result = compare(log, scenario)
+    output.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(output / "comparison.json", json.dumps({**result.to_dict(), "log": str(log_file)}, indent=2) + "\n")
+    title = f"{log_file.name}{' (SYNTHETIC)' if log.synthetic else ''} against the simulation of the same voltage"
+    comparison_figure(result, output / "comparison_log.png", title)
+    if not quiet:
+        stdout.print("RMSE: " + ", ".join(f"{k} {v:.4g}" for k, v in result.rmse.items()))
+        stdout.print("energy [J], both motors: " + ", ".join(f"{k} {v:.2f}" for k, v in result.energy.items()))
+        if log.synthetic:
+            stdout.print("note: the log is SYNTHETIC (made by the tool from a simulation), not a measurement")
+        stdout.print(f"written to {output / 'comparison.json'} and {output / 'comparison_log.png'}")
+
+
 @app.command()
 def analyze(
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot parameters)")] = None,
