@@ -129,3 +129,15 @@ def test_random_valid_robots_and_terrains_never_produce_nan(mass, resistance, in
         if isinstance(value, float):
             assert math.isfinite(value), key
     assert energy_balance(trajectory)["residual_relative"] <= 5e-3
+
+
+def test_slip_warning_follows_the_adhesion_limit(params):
+    level = Terrain.from_segments([(100.0, 0.0)])
+    cruise = summarize(simulate(Plant(params, level), ConstantCommand("c", Converter.VOLTAGE, 1.5), 6.0))
+    assert not cruise["slip_warning"] and cruise["max_traction_over_adhesion"] < 0.5
+    # stalled on 13 deg at full voltage: the wheels must carry f + tan(13 deg) = 0.25 > 0.23
+    climb = Terrain.from_segments([(20.0, 13.0)])
+    stalled = summarize(simulate(Plant(params, climb), ConstantCommand("c", Converter.VOLTAGE, 4.3), 3.0))
+    assert stalled["slip_warning"]
+    grippy = summarize(simulate(Plant(params.replace(adhesion_coefficient=0.6), climb), ConstantCommand("c", Converter.VOLTAGE, 4.3), 3.0))
+    assert not grippy["slip_warning"]

@@ -75,6 +75,25 @@ BALANCE_FLOOR_J = 1e-6
 """Smallest energy throughput the relative residual is divided by [J]."""
 
 
+def traction_ratio(trajectory: Trajectory, sig: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """Tangential force a driven wheel must transmit over what adhesion allows, per sample.
+
+    The contact force per wheel carries the grade, the rolling resistance and the translational
+    inertia of the body: ``F = (m/n)(g (f cos(a) s(v) + sin(a)) + dv/dt)``; adhesion allows
+    ``mu (m g / n) cos(a)`` (the weight on the driven wheels). Above 1 the wheels would slip, which
+    the plant does not model: the summary reports it as a warning.
+    """
+    p = trajectory.plant.params
+    sig = sig if sig is not None else signals(trajectory)
+    slope = np.radians(sig["slope_deg"])
+    speed = sig["speed_mps"]
+    direction = np.clip(speed / p.rolling_speed_band_mps, -1.0, 1.0)
+    acceleration = sig["normalized_acceleration"] * p.gravity_mps2
+    force = p.mass_kg / p.motor_count * (p.gravity_mps2 * (p.rolling_resistance * np.cos(slope) * direction + np.sin(slope)) + acceleration)
+    normal = p.mass_kg * p.gravity_mps2 / p.motor_count * np.cos(slope)
+    return np.abs(force) / (p.adhesion_coefficient * normal)
+
+
 def energy_balance(trajectory: Trajectory, end_index: int | None = None) -> dict[str, float]:
     """Energy ledger of the run up to ``end_index`` (default: the end), all motors [J].
 
@@ -179,6 +198,8 @@ def summarize(trajectory: Trajectory, settings: MetricSettings = MetricSettings(
     saturation_time = float(np.sum(sig["saturated"][1 : window_end + 1]) * step)
     total_power = p.motor_count * sig["input_power_per_motor_W"]
     balance = energy_balance(trajectory)
+    traction = traction_ratio(trajectory, sig)
+    slipping = traction[1 : window_end + 1] > 1.0
     voltage = sig["armature_voltage_V"][: window_end + 1]
     duration = float(t[window_end]) if t[window_end] > 0 else 1.0
     variation = float(np.sum(np.abs(np.diff(voltage))) / duration)
@@ -197,6 +218,9 @@ def summarize(trajectory: Trajectory, settings: MetricSettings = MetricSettings(
         "final_position_m": float(sig["position_m"][window_end]),
         "saturation_time_s": saturation_time,
         "voltage_variation_V_per_s": variation,
+        "slip_warning": bool(slipping.any()),
+        "slip_time_s": float(np.sum(slipping) * step),
+        "max_traction_over_adhesion": float(np.max(traction[: window_end + 1])),
         "stalled": bool(stalled),
         "longest_stall_s": stall_span,
         "practicable": bool(crossed and not stalled and max_speed <= settings.speed_limit_mps),

@@ -61,6 +61,15 @@ class RobotParams(BaseModel):
     battery_voltage_V: float = Field(7.2, gt=0, le=1000, description="battery voltage")
     rated_wheel_speed_rad_s: float = Field(5.3, gt=0, le=1e3, description="thesis reference speed")
     motor_count: int = Field(2, ge=1, le=16, description="identical driven wheels/motors")
+    adhesion_coefficient: float = Field(
+        0.23,
+        gt=0,
+        le=3,
+        description=(
+            "tyre-ground adhesion for the slip warning; 0.23 = f + tan(12 deg): the thesis (3.3) found "
+            "the robot's gradeability limited by adhesion to about 12 deg"
+        ),
+    )
     gravity_mps2: float = Field(GRAVITY_MPS2, gt=0, le=100, description="gravitational acceleration")
 
     @model_validator(mode="after")
