@@ -148,3 +148,14 @@ def test_schedule_export_and_replay_through_the_cli(tmp_path):
     assert summary["scheme"] == "schedule" and summary["crossed"]
     bad = cli("schedule", "--from", "nothing", "--output", str(tmp_path), "-q")
     assert bad.returncode == 2 and "unknown" in bad.stderr
+
+
+def test_rig_preset_sets_duty_cycle_and_stretch(tmp_path):
+    result = cli("run", "--rig", "rig-47-13", "--scheme", "open_loop_voltage", "--output", str(tmp_path), "-q", "--no-figures")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["scenario"]["robot"]["voltage_limit_V"] == pytest.approx(0.6 * 7.2)
+    assert summary["scenario"]["terrain"]["finish_m"] == pytest.approx(2.6)
+    assert summary["runs"][0]["controller"]["command_V"] == pytest.approx(4.32)
+    bad = cli("run", "--rig", "moon", "-q", "--no-figures", "--output", str(tmp_path))
+    assert bad.returncode == 2 and "unknown" in bad.stderr

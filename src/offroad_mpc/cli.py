@@ -24,11 +24,23 @@ console = Console(stderr=True)
 stdout = Console(width=None if sys.stdout.isatty() else 180)
 
 
-def _scenario(config: Optional[Path], terrain: Optional[str], duration: Optional[float], road_indexing: Optional[str]):
+def _scenario(config: Optional[Path], terrain: Optional[str], duration: Optional[float], road_indexing: Optional[str],
+              rig: Optional[str] = None):
     from offroad_mpc.scenario import Scenario, TerrainSpec
+    from offroad_mpc.terrain import RIGS
 
     scenario = Scenario.load(config) if config else Scenario()
     changes = {}
+    if rig is not None:
+        if rig not in RIGS:
+            raise InputError(f"--rig {rig!r} is unknown; choose from {', '.join(RIGS)}")
+        robot = scenario.robot
+        limit = float(RIGS[rig]["duty_cycle"]) * robot.battery_voltage_V
+        changes["robot"] = robot.replace(voltage_limit_V=limit)
+        changes["terrain"] = TerrainSpec(name=rig)
+        schemes = {**scenario.schemes}
+        schemes.setdefault("open_loop_voltage", {"voltage_V": limit})
+        changes["schemes"] = schemes
     if terrain is not None:
         changes["terrain"] = TerrainSpec(name=terrain) if not terrain.lower().endswith(".csv") else TerrainSpec(csv=terrain)
     simulation = scenario.simulation.model_dump()
@@ -50,6 +62,7 @@ def run(
     duration: Annotated[Optional[float], typer.Option(help="simulated time [s] (default 14)")] = None,
     output: Annotated[Path, typer.Option(help="directory for summary.json, time series and figures")] = Path("results"),
     road_indexing: Annotated[Optional[str], typer.Option(help="position (physical, default) or time (thesis reproduction aid)")] = None,
+    rig: Annotated[Optional[str], typer.Option(help="an experiment of the thesis: rig-47-13 or rig-30 (duty 0.6)")] = None,
     figures: Annotated[bool, typer.Option(help="write the PNG figures")] = True,
     workers: Annotated[int, typer.Option(min=1, max=64, help="processes to run schemes in parallel")] = 2,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress, no table")] = False,
@@ -60,7 +73,7 @@ def run(
     from offroad_mpc.runner import OPTIMUM, add_optimum_ratios, run_optimum, run_schemes_parallel
 
     started = time.perf_counter()
-    scenario = _scenario(config, terrain, duration, road_indexing)
+    scenario = _scenario(config, terrain, duration, road_indexing, rig)
     known = [*SCHEMES, OPTIMUM, *OPTIONAL_SCHEMES]
     names = list(dict.fromkeys(scheme)) if scheme else [*SCHEMES, OPTIMUM]
     for name in names:

@@ -256,10 +256,25 @@ NAMED_TERRAINS: dict[str, tuple[tuple[float, float], ...]] = {
 }
 
 
+RIGS: dict[str, dict[str, object]] = {
+    # thesis 3.3: "The robot is released to move downhill for a distance of 1.5 m, and then it goes
+    # uphill for a distance of 1.1 m", on the 47/13 set-up, at duty cycle 0.6, driven in reverse
+    # (caster in front) so that it does not pitch over
+    "rig-47-13": {"segments": ((1.5, -47.0), (1.1, 13.0)), "duty_cycle": 0.6, "reverse": True},
+    # the 30 deg set-up of Figure 3-1 from the top of its downhill (no experiment reported on it)
+    "rig-30": {"segments": ((2.75, -30.0), (2.75, 30.0)), "duty_cycle": 0.6, "reverse": True},
+}
+"""The experiments' runs: the measured stretch of each ramp, the duty cycle, reverse driving. Driving
+in reverse changes only the signs of the motor signals in this straight-line model, not the
+physics; it is recorded with the results."""
+
+
 def named_terrain(name: str) -> Terrain:
-    """One of :data:`NAMED_TERRAINS`."""
+    """One of :data:`NAMED_TERRAINS` or a rig of :data:`RIGS`."""
+    if name in RIGS:
+        return Terrain.from_segments(RIGS[name]["segments"], name=name)
     if name not in NAMED_TERRAINS:
-        raise InputError(f"terrain = {name!r} is unknown; choose one of {', '.join(NAMED_TERRAINS)}")
+        raise InputError(f"terrain = {name!r} is unknown; choose one of {', '.join([*NAMED_TERRAINS, *RIGS])}")
     return Terrain.from_segments(NAMED_TERRAINS[name], name=name)
 
 
