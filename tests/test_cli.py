@@ -157,5 +157,6 @@ def test_rig_preset_sets_duty_cycle_and_stretch(tmp_path):
     assert summary["scenario"]["robot"]["voltage_limit_V"] == pytest.approx(0.6 * 7.2)
     assert summary["scenario"]["terrain"]["finish_m"] == pytest.approx(2.6)
     assert summary["runs"][0]["controller"]["command_V"] == pytest.approx(4.32)
+    assert summary["scenario"]["rig"] == {"name": "rig-47-13", "duty_cycle": 0.6, "reverse": True}
     bad = cli("run", "--rig", "moon", "-q", "--no-figures", "--output", str(tmp_path))
     assert bad.returncode == 2 and "unknown" in bad.stderr

@@ -101,7 +101,12 @@ def run(
     if optimum is not None:
         summaries.append(optimum.summary())
     add_optimum_ratios(summaries, optimum.energy_drawn_J if optimum is not None and optimum.feasible else None)
-    write_summary(scenario.to_dict(road), summaries, output / "summary.json")
+    scenario_record = scenario.to_dict(road)
+    if rig is not None:
+        from offroad_mpc.terrain import RIGS
+
+        scenario_record["rig"] = {"name": rig, **{k: v for k, v in RIGS[rig].items() if k != "segments"}}
+    write_summary(scenario_record, summaries, output / "summary.json")
     if figures:
         from offroad_mpc.report.render import render_run_figures
 
