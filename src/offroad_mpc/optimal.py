@@ -103,8 +103,9 @@ def _transition_costs(params: RobotParams, slope: float, dx: float, speeds: np.n
     voltage = np.where(effective >= 0, effective / (1.0 - p.brush_drop_fraction * s_i), effective / (1.0 + p.brush_drop_fraction * s_i))
     power = n * voltage * current
     admissible = (np.abs(voltage) <= p.voltage_limit_V + 1e-12) & (np.abs(current) <= p.current_limit_A + 1e-12) & np.isfinite(dt)
-    energy = power * dt
-    drawn = np.maximum(power, 0.0) * dt
+    with np.errstate(invalid="ignore"):  # rest-to-rest "transitions" take forever: masked below
+        energy = power * dt
+        drawn = np.maximum(power, 0.0) * dt
     cost = energy if objective == "energy" else drawn
     return np.where(admissible, cost, np.inf), np.where(admissible, dt, np.inf), voltage, current, energy, drawn
 

@@ -176,7 +176,7 @@ class OSQPSolver(QPSolver):
                                eps_rel=self.tolerance, max_iter=self.max_iterations, polishing=True)
         else:
             self._solver.update(q=f, l=lower, u=upper)
-        result = self._solver.solve()
+        result = self._solver.solve(raise_error=False)
         elapsed = time.perf_counter() - started
         status = str(result.info.status)
         success = status in ("solved", "solved inaccurate") and result.x is not None and np.all(np.isfinite(result.x))
