@@ -113,6 +113,7 @@ class PreviewMPC(Controller):
         preview: bool = True,
         preview_iterations: int = 4,
         position_tolerance_m: float = 5e-3,
+        control_horizon: int | list[int] | None = None,
     ) -> None:
         if horizon < 2:
             raise InputError(f"{design.name}.horizon = {horizon!r} is invalid (allowed range >= 2 steps)")
@@ -137,7 +138,7 @@ class PreviewMPC(Controller):
         ecr = [0.0, 0.0]
         ecr[design.speed_output] = 1.0
         self.mpc = MPCController(
-            model, prediction_horizon=self.horizon, control_horizon=self.horizon,
+            model, prediction_horizon=self.horizon, control_horizon=self.horizon if control_horizon is None else control_horizon,
             weights=Weights(outputs=list(design.output_weights), inputs=design.mv_weight, input_rates=0.0),
             constraints=Constraints(u_min=-design.mv_limit, u_max=design.mv_limit, y_min=y_min, y_min_ecr=ecr),
         )
@@ -264,9 +265,10 @@ class MPCVoltage(PreviewMPC):
 
     def __init__(self, params: RobotParams, horizon: int = 400, period_s: float = 0.02,
                  weights: tuple[float, float, float] = (1.0, 0.1, 0.1), preview: bool = True,
-                 preview_iterations: int = 4, position_tolerance_m: float = 5e-3) -> None:
+                 preview_iterations: int = 4, position_tolerance_m: float = 5e-3,
+                 control_horizon: int | list[int] | None = None) -> None:
         super().__init__(params, mpc_voltage_design(params, weights), horizon, period_s, preview, preview_iterations,
-                         position_tolerance_m)
+                         position_tolerance_m, control_horizon)
 
 
 class MPCCurrent(PreviewMPC):

@@ -29,13 +29,10 @@ def _case(arguments: tuple[dict[str, Any], str, float, int]) -> dict[str, Any]:
     period = 0.02
     steps = int(round(horizon_s / period))
     if scheme == "mpc_voltage":
-        controller = MPCVoltage(params, horizon=steps)
+        blocks = None
         if steps > 400 and blocking_steps > 1:
-            from offroad_mpc.mpc import MPCController
-
             blocks = [blocking_steps] * (steps // blocking_steps) + ([steps % blocking_steps] if steps % blocking_steps else [])
-            old = controller.mpc
-            controller.mpc = MPCController(old.model, steps, blocks, old.weights, old.constraints)
+        controller = MPCVoltage(params, horizon=steps, control_horizon=blocks)
     else:
         controller = EconomicMPC(params, horizon_s=horizon_s, window_s=scenario.simulation.window)
     summary = summarize(simulate(scenario.build_plant(), controller, scenario.simulation.duration_s), metric_settings(scenario))
