@@ -386,6 +386,82 @@ def compare_command(
         stdout.print(f"written to {output / 'comparison.json'} and {output / 'comparison_log.png'}")
 
 
+def _angle_range(text: str | None, label: str):
+    from offroad_mpc.study.sweep import AngleRange
+
+    if text is None:
+        return None
+    try:
+        parts = [float(v) for v in text.split(":")]
+        if len(parts) == 2:
+            parts.append(1.0)
+        start, stop, step = parts
+    except ValueError:
+        raise InputError(f"--{label} = {text!r} is invalid: use START:STOP[:STEP] in degrees") from None
+    try:
+        return AngleRange(start=start, stop=stop, step=step)
+    except Exception as error:
+        raise InputError(f"--{label} = {text!r} is invalid ({error})") from None
+
+
+@app.command()
+def sweep(
+    study: Annotated[Optional[Path], typer.Option(help="study TOML file ([study] table)")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot, simulation)")] = None,
+    store: Annotated[Path, typer.Option(help="SQLite results store (resumed if it exists)")] = Path("results/sweep.sqlite"),
+    downhill: Annotated[Optional[str], typer.Option(help="START:STOP[:STEP] degrees, e.g. -47:0:1")] = None,
+    uphill: Annotated[Optional[str], typer.Option(help="START:STOP[:STEP] degrees, e.g. 0:13:1")] = None,
+    schemes: Annotated[Optional[str], typer.Option(help="comma-separated schemes (optimum allowed)")] = None,
+    horizons: Annotated[Optional[str], typer.Option(help="comma-separated horizons [s] for mpc_voltage / economic_mpc")] = None,
+    workers: Annotated[int, typer.Option(min=1, max=256)] = 2,
+    scheduler: Annotated[Optional[str], typer.Option(help="Dask distributed scheduler address")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Sweep ditch angles x schemes x horizons into a resumable results store."""
+    from rich.progress import MofNCompleteColumn, TimeRemainingColumn
+
+    from offroad_mpc.study.sweep import StudySpec, sweep as run_sweep
+
+    spec = StudySpec.load(study) if study else StudySpec()
+    changes: dict = {}
+    for label, text in (("downhill", downhill), ("uphill", uphill)):
+        value = _angle_range(text, label)
+        if value is not None:
+            changes[label] = value
+    if schemes is not None:
+        changes["schemes"] = [s.strip() for s in schemes.split(",") if s.strip()]
+    if horizons is not None:
+        try:
+            changes["horizons_s"] = [float(h) for h in horizons.split(",") if h.strip()]
+        except ValueError:
+            raise InputError(f"--horizons = {horizons!r} is invalid: seconds separated by commas") from None
+    if changes:
+        try:
+            spec = StudySpec(**{**spec.model_dump(), **{k: (v.model_dump() if hasattr(v, "model_dump") else v) for k, v in changes.items()}})
+        except Exception as error:
+            from pydantic import ValidationError
+
+            from offroad_mpc.errors import input_error_from_validation
+
+            if isinstance(error, ValidationError):
+                raise input_error_from_validation(error, StudySpec, prefix="study") from None
+            raise
+    scenario = _scenario(config, None, None, None)
+    with Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, disable=quiet) as progress:
+        task = progress.add_task("sweep", total=None, rate="")
+        started = time.perf_counter()
+
+        def report(done: int, total: int) -> None:
+            rate = done / max(time.perf_counter() - started, 1e-9)
+            progress.update(task, completed=done, total=total, rate=f"{rate:.2f} runs/s")
+
+        counts = run_sweep(spec, scenario, store, workers=workers, scheduler=scheduler, progress=report)
+    if not quiet:
+        stdout.print(f"{counts['cases']} cases: {counts['already_stored']} already in {store}, {counts['computed']} computed, "
+                     f"{counts['failed']} failed ({time.perf_counter() - started:.1f} s)")
+
+
 @app.command()
 def analyze(
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot parameters)")] = None,

@@ -141,6 +141,7 @@ class MPCVoltageSettings(_Settings):
     weight_current: float = Field(0.1, ge=0, le=1e6)
     preview: bool = True
     preview_iterations: int = Field(4, ge=1, le=20)
+    blocking_steps: int = Field(1, ge=1, le=100, description="moves held in groups of this many steps (1: m = p)")
 
 
 class MPCCurrentSettings(_Settings):
@@ -172,8 +173,12 @@ def _mpc_voltage(params: RobotParams, values: dict[str, Any]) -> Controller:
     from offroad_mpc.controllers.mpc_voltage import MPCVoltage
 
     s = _validated(MPCVoltageSettings, "mpc_voltage", values)
+    blocks = None
+    if s.blocking_steps > 1:
+        whole, rest = divmod(s.horizon_steps, s.blocking_steps)
+        blocks = [s.blocking_steps] * whole + ([rest] if rest else [])
     return MPCVoltage(params, s.horizon_steps, s.period_s, (s.weight_voltage, s.weight_speed, s.weight_current),
-                      s.preview, s.preview_iterations)
+                      s.preview, s.preview_iterations, control_horizon=blocks)
 
 
 def _mpc_current(params: RobotParams, values: dict[str, Any]) -> Controller:

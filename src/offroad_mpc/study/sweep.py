@@ -1,0 +1,193 @@
+"""The parametric study (thesis chapter 5) as a resumable sweep.
+
+A study is a grid over the downhill and uphill angles of the ditch, a list of schemes and, for the
+predictive ones, prediction horizons. Each case is one run; its summary (the ``summary.json``
+record) is stored as it finishes (:mod:`offroad_mpc.study.store`). Local worker processes by
+default; a Dask distributed scheduler gives the same rows.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+import tomllib
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from offroad_mpc.errors import InputError, input_error_from_validation
+from offroad_mpc.scenario import Scenario, TerrainSpec
+from offroad_mpc.study.store import ResultStore, config_hash
+
+HORIZON_SCHEMES = ("mpc_voltage", "economic_mpc")
+KNOWN = ("pid_voltage", "pid_voltage_tuned", "p_current", "open_loop_voltage", "mpc_voltage", "mpc_current",
+         "economic_mpc", "optimum")
+
+
+class AngleRange(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    start: float = Field(..., ge=-89, le=89)
+    stop: float = Field(..., ge=-89, le=89)
+    step: float = Field(1.0, gt=0, le=90)
+
+    def values(self) -> list[float]:
+        low, high = sorted((self.start, self.stop))
+        count = int(round((high - low) / self.step)) + 1
+        return [float(v) for v in np.round(np.linspace(low, low + (count - 1) * self.step, count), 10) if v <= high + 1e-9]
+
+
+class StudySpec(BaseModel):
+    """What to sweep (a ``[study]`` table in TOML)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    downhill: AngleRange = Field(default_factory=lambda: AngleRange(start=-47, stop=0, step=1))
+    uphill: AngleRange = Field(default_factory=lambda: AngleRange(start=0, stop=13, step=1))
+    schemes: list[str] = Field(default_factory=lambda: ["pid_voltage", "mpc_voltage", "economic_mpc"])
+    horizons_s: list[float] = Field(default_factory=lambda: [4.0, 6.0, 8.0, 12.0, 16.0, 18.0])
+    blocking_steps: int = Field(5, ge=1, le=100, description="MPC-V moves blocked in groups of this many beyond 8 s")
+    robot: dict[str, list[float]] = Field(default_factory=dict, description="robot parameter variations, e.g. mass_kg = [5, 6]")
+
+    @model_validator(mode="after")
+    def _check(self) -> "StudySpec":
+        for name in self.schemes:
+            if name not in KNOWN:
+                raise ValueError(f"scheme {name!r} is unknown; choose from {', '.join(KNOWN)}")
+        if self.downhill.start > 0 or self.downhill.stop > 0:
+            raise ValueError("downhill angles must be <= 0")
+        if self.uphill.start < 0 or self.uphill.stop < 0:
+            raise ValueError("uphill angles must be >= 0")
+        for h in self.horizons_s:
+            if not 0 < h <= 60:
+                raise ValueError(f"horizon {h} s is out of the allowed range (0, 60]")
+        return self
+
+    @classmethod
+    def load(cls, path: str | Path) -> "StudySpec":
+        file = Path(path)
+        try:
+            data = tomllib.loads(file.read_text())
+        except OSError as error:
+            raise InputError(f"study {file}: cannot read ({error.strerror or error})") from None
+        except tomllib.TOMLDecodeError as error:
+            raise InputError(f"study {file}: not valid TOML ({error})") from None
+        try:
+            return cls(**data.get("study", data))
+        except ValidationError as error:
+            raise InputError(f"study {file}: {input_error_from_validation(error, cls, prefix='study')}") from None
+
+
+def cases(spec: StudySpec, scenario: Scenario) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
+    """``(hash, case, scenario data)`` for every run of the study, in a stable order."""
+    variations: list[dict[str, float]] = [{}]
+    for name, values in spec.robot.items():
+        variations = [{**v, name: float(value)} for v in variations for value in values]
+    out = []
+    for change in variations:
+        robot = scenario.robot.replace(**change) if change else scenario.robot
+        for scheme in spec.schemes:
+            horizons = spec.horizons_s if scheme in HORIZON_SCHEMES else [None]
+            for horizon in horizons:
+                for down in spec.downhill.values():
+                    for up in spec.uphill.values():
+                        settings = dict(scenario.schemes.get(scheme, {}))
+                        if scheme == "mpc_voltage" and horizon is not None:
+                            steps = int(round(horizon / 0.02))
+                            settings["horizon_steps"] = steps
+                            if steps > 400 and spec.blocking_steps > 1:
+                                settings["blocking_steps"] = spec.blocking_steps
+                        if scheme == "economic_mpc" and horizon is not None:
+                            settings["horizon_s"] = horizon
+                        data = scenario.model_dump(exclude={"base_directory"})
+                        data["robot"] = robot.model_dump()
+                        data["terrain"] = TerrainSpec(downhill_deg=down, uphill_deg=up).model_dump()
+                        data["schemes"] = {**data["schemes"], scheme: settings}
+                        case = {"scheme": scheme, "downhill_deg": down, "uphill_deg": up, "horizon_s": horizon,
+                                "robot_changes": change}
+                        key = config_hash({"case": case, "scenario": data})
+                        out.append((key, case, data))
+    return out
+
+
+def run_case(arguments: tuple[str, dict[str, Any], dict[str, Any]]) -> tuple[str, dict[str, Any], dict[str, Any] | None, str | None, float]:
+    """Run one case; never raises (the error is returned to be stored)."""
+    from offroad_mpc.runner import run_optimum, run_scheme
+
+    key, case, data = arguments
+    started = time.perf_counter()
+    try:
+        scenario = Scenario.create(**data)
+        if case["scheme"] == "optimum":
+            summary = run_optimum(scenario).summary()
+        else:
+            summary = run_scheme(scenario, case["scheme"]).summary
+        return key, case, summary, None, time.perf_counter() - started
+    except Exception as error:  # recorded with the row; the sweep goes on
+        message = f"{type(error).__name__}: {error}"
+        return key, case, None, message + "\n" + traceback.format_exc(limit=3), time.perf_counter() - started
+
+
+def _local(jobs, workers: int) -> Iterator[tuple]:
+    if workers <= 1:
+        for job in jobs:
+            yield run_case(job)
+        return
+    pending = set()
+    queue = iter(jobs)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for job in queue:
+            pending.add(pool.submit(run_case, job))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield future.result()
+                job = next(queue, None)
+                if job is not None:
+                    pending.add(pool.submit(run_case, job))
+
+
+def _dask(jobs, address: str) -> Iterator[tuple]:
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise InputError("--scheduler needs dask[distributed] (pip install -e .[dask])") from None
+    client = address if not isinstance(address, str) else Client(address)
+    try:
+        futures = client.map(run_case, jobs, pure=False)
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        if isinstance(address, str):
+            client.close()
+
+
+def sweep(
+    spec: StudySpec,
+    scenario: Scenario,
+    store_path: str | Path,
+    workers: int | None = None,
+    scheduler: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, int]:
+    """Run the missing cases of the study into the store; return counts."""
+    all_cases = cases(spec, scenario)
+    with ResultStore(store_path) as store:
+        done = store.done()
+        missing = [job for job in all_cases if job[0] not in done]
+        total = len(missing)
+        if progress:
+            progress(0, total)
+        workers = workers or max(1, min(2, os.cpu_count() or 1))
+        results = _dask(missing, scheduler) if scheduler is not None else _local(missing, workers)
+        failed = 0
+        for number, (key, case, summary, error, elapsed) in enumerate(results, start=1):
+            store.add(key, case, summary, error, elapsed)
+            failed += error is not None
+            if progress:
+                progress(number, total)
+    return {"cases": len(all_cases), "already_stored": len(all_cases) - total, "computed": total, "failed": failed}
