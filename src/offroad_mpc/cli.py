@@ -463,6 +463,42 @@ def sweep(
 
 
 @app.command()
+def fit(
+    store: Annotated[Path, typer.Option(help="SQLite results store written by sweep")] = Path("results/sweep.sqlite"),
+    output: Annotated[Path, typer.Option(help="directory for table_5_1.md/.csv, fits.json and surface PNGs")] = Path("results"),
+    metric: Annotated[str, typer.Option(help="summary metric to fit (energy_J as the thesis, or energy_drawn_J, ...)")] = "energy_J",
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Quintic energy surfaces per scheme and horizon (thesis 5.5, Table 5-1) from a sweep's store."""
+    import json
+
+    from offroad_mpc.report.outputs import atomic_write_text
+    from offroad_mpc.study.fit import fits_from_rows, horizon_trends, surface_figure, table_5_1
+    from offroad_mpc.study.store import ResultStore
+
+    if not store.exists():
+        raise InputError(f"--store {store}: no such results store; run offroad-mpc sweep first")
+    with ResultStore(store) as results:
+        rows = results.rows()
+    fits, failures = fits_from_rows(rows, metric)
+    if not fits:
+        raise InputError(f"fit: no (scheme, horizon) group in {store} has more than 21 successful crossings to fit")
+    output.mkdir(parents=True, exist_ok=True)
+    markdown, csv = table_5_1(fits)
+    atomic_write_text(output / "table_5_1.md", markdown)
+    atomic_write_text(output / "table_5_1.csv", csv)
+    trends = {scheme: horizon_trends(fits, scheme) for scheme in ("mpc_voltage", "economic_mpc")}
+    atomic_write_text(output / "fits.json", json.dumps({"metric": metric, "fits": {k: v.to_dict() for k, v in fits.items()},
+                                                        "failures": failures, "horizon_trends": trends}, indent=2) + "\n")
+    for label, surface in fits.items():
+        members = [r for r in rows if (r["scheme"] if r["horizon_s"] is None else f"{r['scheme']} {r['horizon_s']:g} s") == label]
+        surface_figure(surface, members, label, metric, output / f"surface_{label.replace(' ', '_')}.png")
+    if not quiet:
+        stdout.print(markdown)
+        stdout.print(f"written to {output}/table_5_1.md, table_5_1.csv, fits.json and surface_*.png")
+
+
+@app.command()
 def analyze(
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot parameters)")] = None,
     json_output: Annotated[bool, typer.Option("--json", help="print JSON instead of text")] = False,
