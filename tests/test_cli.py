@@ -160,3 +160,10 @@ def test_rig_preset_sets_duty_cycle_and_stretch(tmp_path):
     assert summary["scenario"]["rig"] == {"name": "rig-47-13", "duty_cycle": 0.6, "reverse": True}
     bad = cli("run", "--rig", "moon", "-q", "--no-figures", "--output", str(tmp_path))
     assert bad.returncode == 2 and "unknown" in bad.stderr
+
+
+@pytest.mark.parametrize("arguments", [("run", "extra"), ("run", "--bogus"), ("nonsense",)])
+def test_usage_errors_exit_2_without_traceback(arguments):
+    result = cli(*arguments)
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr and "│" not in result.stderr.splitlines()[-1]

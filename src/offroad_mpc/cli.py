@@ -517,27 +517,19 @@ def analyze(
 
 
 def main() -> None:
-    """Entry point: bad input exits with status 2 and one line, never a traceback."""
+    """Entry point: bad input exits with status 2 and one line, never a traceback.
+
+    Usage errors (unknown option, extra argument) are reported by the CLI framework itself with
+    the usage line and status 2; errors in the values are :class:`InputError`.
+    """
     try:
-        app(standalone_mode=False)
+        app()
     except InputError as error:
         console.print(f"[bold red]error:[/] {error}", highlight=False, soft_wrap=True)
         sys.exit(2)
-    except typer.Exit as exit_:
-        sys.exit(exit_.exit_code)
-    except (typer.Abort, KeyboardInterrupt):
+    except KeyboardInterrupt:
         console.print("interrupted")
         sys.exit(130)
-    except Exception as error:  # click usage errors
-        import click
-
-        if isinstance(error, click.exceptions.UsageError):
-            error.show()
-            sys.exit(2)
-        if isinstance(error, click.exceptions.ClickException):
-            error.show()
-            sys.exit(error.exit_code)
-        raise
 
 
 if __name__ == "__main__":
