@@ -1,0 +1,79 @@
+"""Sweep throughput: 1 vs 2 workers on a small study, time per run per controller, and the
+extrapolated wall time of the default study (48 x 14 one-degree grid, PID-V, MPC-V at 6 horizons,
+economic MPC at 6 horizons).
+
+    python benchmarks/sweep.py [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _machine import machine  # noqa: E402
+
+from offroad_mpc.scenario import Scenario  # noqa: E402
+from offroad_mpc.study.store import ResultStore  # noqa: E402
+from offroad_mpc.study.sweep import AngleRange, StudySpec, sweep  # noqa: E402
+
+HORIZONS = (4.0, 6.0, 8.0, 12.0, 16.0, 18.0)
+
+
+def timed_sweep(spec: StudySpec, workers: int) -> tuple[float, list[dict]]:
+    with tempfile.TemporaryDirectory() as folder:
+        store = Path(folder) / "b.sqlite"
+        start = time.perf_counter()
+        sweep(spec, Scenario(), store, workers=workers)
+        wall = time.perf_counter() - start
+        with ResultStore(store) as results:
+            return wall, results.rows()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", type=Path)
+    arguments = parser.parse_args()
+    spec = StudySpec(downhill=AngleRange(start=-47, stop=0, step=15.6667), uphill=AngleRange(start=0, stop=13, step=6.5),
+                     schemes=["pid_voltage", "economic_mpc"], horizons_s=[4.0])
+    one, rows = timed_sweep(spec, 1)
+    two, _ = timed_sweep(spec, 2)
+    per_run = {}
+    for row in rows:
+        label = row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
+        per_run.setdefault(label, []).append(row["elapsed_s"])
+    # MPC-V and the economic MPC at every horizon, on one ditch (-47/13)
+    single = StudySpec(downhill=AngleRange(start=-47, stop=-47), uphill=AngleRange(start=13, stop=13),
+                       schemes=["mpc_voltage", "economic_mpc"], horizons_s=list(HORIZONS))
+    _, horizon_rows = timed_sweep(single, 2)
+    for row in horizon_rows:
+        per_run.setdefault(f"{row['scheme']} {row['horizon_s']:g} s", []).append(row["elapsed_s"])
+    medians = {label: statistics.median(times) for label, times in per_run.items()}
+    cases = 48 * 14
+    serial = cases * (medians["pid_voltage"] + sum(medians[f"mpc_voltage {h:g} s"] for h in HORIZONS)
+                      + sum(medians.get(f"economic_mpc {h:g} s", medians["economic_mpc 4 s"]) for h in HORIZONS))
+    report = {
+        "small_study_runs": len(rows),
+        "wall_1_worker_s": one,
+        "wall_2_workers_s": two,
+        "speedup_2_workers": one / two,
+        "median_run_s": medians,
+        "default_study_estimate_2_workers_min": serial / (one / two) / 60,
+        "machine": machine(),
+    }
+    print(f"small study ({len(rows)} runs): 1 worker {one:.1f} s, 2 workers {two:.1f} s, speed-up {one / two:.2f}x")
+    for label, value in sorted(medians.items()):
+        print(f"  {label:22s} {value:6.2f} s per run")
+    print(f"default study (672 cases x 13 runs) estimate on 2 workers: {report['default_study_estimate_2_workers_min']:.0f} min")
+    print(f"machine: {report['machine']}")
+    if arguments.json:
+        arguments.json.write_text(json.dumps(report, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
