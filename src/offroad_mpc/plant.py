@@ -21,7 +21,6 @@ time they spend at a limit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import Enum
 from typing import Literal
 
@@ -70,18 +69,6 @@ class Converter(str, Enum):
 
 
 RoadIndexing = Literal["position", "time"]
-
-
-@dataclass(frozen=True)
-class PlantState:
-    """State of one motor and the robot."""
-
-    position_m: float = 0.0
-    motor_speed_rad_s: float = 0.0
-    armature_current_A: float = 0.0
-
-    def as_array(self) -> np.ndarray:
-        return np.array([self.position_m, self.motor_speed_rad_s, self.armature_current_A])
 
 
 class Plant:

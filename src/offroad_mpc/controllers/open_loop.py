@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from offroad_mpc.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.plant import Converter
 
@@ -31,8 +33,6 @@ class CommandReplay(Controller):
     """
 
     def __init__(self, name: str, converter: Converter, times_s, values, period_s: float) -> None:
-        import numpy as np
-
         self.name = name
         self.manipulated_variable = converter
         self.times = np.asarray(times_s, dtype=float)
@@ -40,7 +40,5 @@ class CommandReplay(Controller):
         self.period_s = float(period_s)
 
     def step(self, measurement: Measurement, preview: Preview) -> float:
-        import numpy as np
-
         index = int(np.searchsorted(self.times, measurement.time_s + 1e-12, side="right"))
         return float(self.values[min(index, len(self.values) - 1)])

@@ -24,7 +24,7 @@ import json
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -186,7 +186,3 @@ def write_record(result: SearchResult, scenario: Scenario, path: str | os.PathLi
     with open(path, "w") as handle:
         json.dump(result.to_record(scenario), handle, indent=2)
         handle.write("\n")
-
-
-def best_of(candidates: Iterable[Candidate]) -> Candidate:
-    return min(candidates, key=Candidate.rank_key)
