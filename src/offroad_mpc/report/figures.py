@@ -165,7 +165,9 @@ def horizon_figure(rows, terrain_name: str, path: Path) -> Path:
         for r in mine:
             if not r["crossed"]:
                 axis.annotate("stalls", (r["horizon_s"], r["energy_drawn_J"]), fontsize=7, textcoords="offset points", xytext=(0, 6))
-    axis.set_yscale("log")
+    energies = [r["energy_drawn_J"] for r in rows if r["energy_drawn_J"] and r["energy_drawn_J"] > 0]
+    if energies and max(energies) / min(energies) > 20:
+        axis.set_yscale("log")  # stalled runs (hundreds of J) beside crossings (a few J)
     axis.set_xlabel("prediction horizon [s]")
     axis.set_ylabel("electrical energy drawn, both motors [J]")
     axis.grid(alpha=0.3, which="both")
