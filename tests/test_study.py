@@ -145,3 +145,19 @@ def test_bad_study_files_are_refused(tmp_path, toml, needle):
     path.write_text(toml)
     with pytest.raises(InputError, match=needle):
         StudySpec.load(path)
+
+
+def test_report_of_a_small_study(tmp_path):
+    from offroad_mpc.study.report import failure_map, write_report
+
+    path = tmp_path / "r.sqlite"
+    spec = StudySpec(**{**SMALL.model_dump(), "schemes": ["pid_voltage", "economic_mpc"], "horizons_s": [4.0, 8.0]})
+    sweep(spec, Scenario(), path, workers=2)
+    with ResultStore(path) as store:
+        rows = store.rows()
+    report = write_report(rows, tmp_path / "report")
+    text = report.read_text()
+    assert "## pid_voltage" in text and "## economic_mpc 8 s" in text
+    assert (tmp_path / "report" / "study_horizon.png").exists()
+    grid = failure_map(rows, "pid_voltage")
+    assert grid.splitlines()[0].startswith("down \\ up") and ("X" in grid or "." in grid)

@@ -499,6 +499,26 @@ def fit(
 
 
 @app.command()
+def report(
+    store: Annotated[Path, typer.Option(help="SQLite results store written by sweep")] = Path("results/sweep.sqlite"),
+    output: Annotated[Path, typer.Option(help="directory for study_report.md and its figures")] = Path("results"),
+    metric: Annotated[str, typer.Option(help="summary metric")] = "energy_J",
+) -> None:
+    """A Markdown report of a study: where each controller crosses, energy against horizon, surfaces."""
+    from offroad_mpc.study.report import write_report
+    from offroad_mpc.study.store import ResultStore
+
+    if not store.exists():
+        raise InputError(f"--store {store}: no such results store; run offroad-mpc sweep first")
+    with ResultStore(store) as results:
+        rows = results.rows()
+    if not rows:
+        raise InputError(f"--store {store}: the store holds no runs")
+    path = write_report(rows, output, metric)
+    stdout.print(f"report written to {path}")
+
+
+@app.command()
 def analyze(
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (robot parameters)")] = None,
     json_output: Annotated[bool, typer.Option("--json", help="print JSON instead of text")] = False,
