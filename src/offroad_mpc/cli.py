@@ -226,7 +226,7 @@ def slope_grid_command(
     workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
 ) -> None:
-    """Optimum, economic MPC and PIDs over a grid of ditch angles, with the issue's checks."""
+    """Optimum, economic MPC and PIDs over a grid of ditch angles: where each crosses and what it costs."""
     import json
 
     import numpy as np
