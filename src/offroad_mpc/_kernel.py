@@ -181,13 +181,53 @@ def etd_step(
 
 
 REFINE = 64
-"""A sub-step whose predictor crosses a slope edge is redone in this many micro-steps, so the
-jump of the load torque at the edge costs 1/64 of the first-order error it would otherwise."""
+"""A sub-step whose predictor crosses a slope edge is redone in this many micro-steps, and a
+micro-step that still crosses it in as many nano-steps: the jump of the load torque at the edge
+costs 1/4096 of the first-order error it would otherwise."""
+
+
+@njit(cache=True)
+def refined_step(
+    h, fine_props, nano_props, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
+    energies, p_start, p_mid, p_end, trial,
+):
+    """A sub-step that crosses a slope edge, in REFINE micro-steps; a micro-step that still
+    crosses one is itself redone in REFINE nano-steps (the load torque jumps at the edge)."""
+    hf = h / REFINE
+    hn = hf / REFINE
+    for m in range(REFINE):
+        tm = t + m * hf
+        cm = p[P_VNOM] * tm if time_indexed else x
+        nw0, _, _ = nonlinear(p, edges, sines, cosines, cm, w, current, 0.0)
+        for j in range(8):
+            trial[j] = energies[j]
+        nx, nw, ni, ca = etd_step(
+            hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4],
+            p, edges, sines, cosines, time_indexed, tm, x, w, current, voltage, nw0,
+            trial, p_start, p_mid, p_end,
+        )
+        if segment_of(edges, ca) != segment_of(edges, cm):
+            for q in range(REFINE):
+                tq = tm + q * hn
+                cq = p[P_VNOM] * tq if time_indexed else x
+                qw0, _, _ = nonlinear(p, edges, sines, cosines, cq, w, current, 0.0)
+                x, w, current, _ = etd_step(
+                    hn, nano_props[0], nano_props[1], nano_props[2], nano_props[3], nano_props[4],
+                    p, edges, sines, cosines, time_indexed, tq, x, w, current, voltage, qw0,
+                    energies, p_start, p_mid, p_end,
+                )
+        else:
+            for j in range(8):
+                energies[j] = trial[j]
+            x = nx
+            w = nw
+            current = ni
+    return x, w, current
 
 
 @njit(cache=True)
 def advance(
-    state, t0, n_sub, h, props, fine_props,
+    state, t0, n_sub, h, props, fine_props, nano_props,
     p, edges, sines, cosines, time_indexed, mode, command, log, row, energies,
 ):
     """Integrate ``n_sub`` sub-steps of length ``h`` with the converter command held.
@@ -207,7 +247,6 @@ def advance(
     trial = np.empty(8)
     phi0 = props[0]
     phi1 = props[1]
-    hf = h / REFINE
     for k in range(n_sub):
         t = t0 + k * h
         saturated = False
@@ -252,21 +291,10 @@ def advance(
             time_indexed, t, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
         )
         if segment_of(edges, coordinate_a) != segment_of(edges, coordinate):
-            fx = x
-            fw = w
-            fi = current
-            for m in range(REFINE):
-                tm = t + m * hf
-                cm = p[P_VNOM] * tm if time_indexed else fx
-                fnw0, _, _ = nonlinear(p, edges, sines, cosines, cm, fw, fi, 0.0)
-                fx, fw, fi, _ = etd_step(
-                    hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4],
-                    p, edges, sines, cosines, time_indexed, tm, fx, fw, fi, voltage, fnw0,
-                    energies, p_start, p_mid, p_end,
-                )
-            x = fx
-            w = fw
-            current = fi
+            x, w, current = refined_step(
+                h, fine_props, nano_props, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
+                energies, p_start, p_mid, p_end, trial,
+            )
         else:
             for j in range(8):
                 energies[j] = trial[j]

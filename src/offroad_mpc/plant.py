@@ -116,6 +116,7 @@ class Plant:
         self._cosines = np.ascontiguousarray(np.cos(terrain.slopes_rad))
         self._props = self._propagator_stack(self.step_s)
         self._fine_props = self._propagator_stack(self.step_s / _kernel.REFINE)
+        self._nano_props = self._propagator_stack(self.step_s / _kernel.REFINE**2)
 
     # ------------------------------------------------------------------ model
     def linear_matrix(self) -> np.ndarray:
@@ -227,7 +228,7 @@ class Plant:
         mode = _kernel.MODE_VOLTAGE if converter is Converter.VOLTAGE else _kernel.MODE_CURRENT
         return _kernel.advance(
             state, float(time_s), int(substeps), self.step_s,
-            self._props, self._fine_props,
+            self._props, self._fine_props, self._nano_props,
             self._p, self._edges, self._sines, self._cosines, self.time_indexed,
             mode, float(command), log, int(row), energies,
         )
