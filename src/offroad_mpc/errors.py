@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
 from typing import Any
 
 import annotated_types
@@ -70,3 +72,14 @@ def input_error_from_validation(
     if allowed is not None:
         text += f" (allowed range {allowed})"
     return InputError(text)
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """Parse a TOML file; an unreadable or malformed file is one :class:`InputError` naming ``what``."""
+    file = Path(path)
+    try:
+        return tomllib.loads(file.read_text())
+    except OSError as error:
+        raise InputError(f"{what} {file}: cannot read ({error.strerror or error})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise InputError(f"{what} {file}: not valid TOML ({error})") from None

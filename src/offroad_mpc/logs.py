@@ -9,7 +9,6 @@ thesis's robot, encoder quantisation, noise); they are labelled synthetic in the
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -17,7 +16,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from offroad_mpc.errors import InputError, input_error_from_validation
+from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3}
 CURRENT_UNITS = {"A": 1.0, "mA": 1e-3}
@@ -49,12 +48,7 @@ class LogMapping(BaseModel):
         if path is None:
             return cls()
         file = Path(path)
-        try:
-            data = tomllib.loads(file.read_text())
-        except OSError as error:
-            raise InputError(f"log mapping {file}: cannot read ({error.strerror or error})") from None
-        except tomllib.TOMLDecodeError as error:
-            raise InputError(f"log mapping {file}: not valid TOML ({error})") from None
+        data = read_toml(file, "log mapping")
         try:
             return cls(**data.get("log", data))
         except ValidationError as error:

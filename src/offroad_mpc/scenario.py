@@ -18,13 +18,12 @@ Example ``scenario.toml``::
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from offroad_mpc.errors import InputError, input_error_from_validation
+from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
 from offroad_mpc.params import RobotParams
 from offroad_mpc.plant import DEFAULT_STEP_S, Plant
 from offroad_mpc.terrain import Terrain, named_terrain, parse_terrain
@@ -123,12 +122,7 @@ class Scenario(BaseModel):
     def load(cls, path: str | Path) -> "Scenario":
         """Read a TOML scenario file; errors name the file and the field."""
         file = Path(path)
-        try:
-            data = tomllib.loads(file.read_text())
-        except OSError as error:
-            raise InputError(f"scenario {file}: cannot read ({error.strerror or error})") from None
-        except tomllib.TOMLDecodeError as error:
-            raise InputError(f"scenario {file}: not valid TOML ({error})") from None
+        data = read_toml(file, "scenario")
         try:
             scenario = cls(**data, base_directory=str(file.parent))
         except ValidationError as error:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import time
 import traceback
-import tomllib
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -19,7 +18,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from offroad_mpc.errors import InputError, input_error_from_validation
+from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
 from offroad_mpc.scenario import Scenario, TerrainSpec
 from offroad_mpc.study.store import ResultStore, config_hash
 
@@ -68,12 +67,7 @@ class StudySpec(BaseModel):
     @classmethod
     def load(cls, path: str | Path) -> "StudySpec":
         file = Path(path)
-        try:
-            data = tomllib.loads(file.read_text())
-        except OSError as error:
-            raise InputError(f"study {file}: cannot read ({error.strerror or error})") from None
-        except tomllib.TOMLDecodeError as error:
-            raise InputError(f"study {file}: not valid TOML ({error})") from None
+        data = read_toml(file, "study")
         try:
             return cls(**data.get("study", data))
         except ValidationError as error:
