@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from offroad_mpc.controllers.schemes import SCHEMES, build_controller
 from offroad_mpc.metrics import MetricSettings, signals, summarize
@@ -74,19 +75,22 @@ def run_schemes(
     return results
 
 
+class OptimumSettings(BaseModel):
+    """``[schemes.optimum]``: the dynamic program's objective and grid."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    objective: str = Field("energy_drawn", pattern="^(energy|energy_drawn)$")
+    dx_m: float = Field(0.02, gt=0, le=1)
+    dv_mps: float = Field(0.02, gt=0, le=1)
+    terminal_speed_max_mps: float | None = Field(None, ge=0, le=100)
+
+
 def run_optimum(scenario: Scenario, terrain: Terrain | None = None):
     """The energy-optimal crossing of the scenario (settings from ``[schemes.optimum]``)."""
-    from pydantic import BaseModel, ConfigDict, Field, ValidationError
+    from pydantic import ValidationError
 
     from offroad_mpc.errors import input_error_from_validation
     from offroad_mpc.optimal import optimal_crossing
-
-    class OptimumSettings(BaseModel):
-        model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-        objective: str = Field("energy_drawn", pattern="^(energy|energy_drawn)$")
-        dx_m: float = Field(0.02, gt=0, le=1)
-        dv_mps: float = Field(0.02, gt=0, le=1)
-        terminal_speed_max_mps: float | None = Field(None, ge=0, le=100)
 
     try:
         settings = OptimumSettings(**scenario.schemes.get(OPTIMUM, {}))
@@ -136,8 +140,7 @@ def run_schemes_parallel(
 
     With ``figure_directory`` each run's ten-panel figure is rendered by the process that ran it.
     """
-    data = scenario.model_dump(exclude={"base_directory"})
-    data["base_directory"] = scenario.base_directory
+    data = scenario.to_data()
     if workers <= 1 or len(schemes) <= 1:
         results = []
         for name in schemes:

@@ -129,6 +129,12 @@ class Scenario(BaseModel):
             raise InputError(f"scenario {file}: {input_error_from_validation(error, cls)}") from None
         return scenario
 
+    def to_data(self) -> dict[str, Any]:
+        """Plain data that ``Scenario.create(**data)`` turns back into this scenario (for worker processes)."""
+        data = self.model_dump(exclude={"base_directory"})
+        data["base_directory"] = self.base_directory
+        return data
+
     def with_changes(self, **changes: Any) -> "Scenario":
         """A validated copy with top-level sections replaced."""
         values = {

@@ -42,6 +42,16 @@ def _decimate(signal: Mapping[str, np.ndarray], points: int = 2000) -> slice:
     return slice(None, None, step)
 
 
+def _draw_ground(axis, elevation: tuple[np.ndarray, np.ndarray]) -> None:
+    """Shade the road profile behind ``axis`` on a twin elevation axis."""
+    ground = axis.twinx()
+    ground.fill_between(elevation[0], elevation[1], elevation[1].min() - 0.05, color="#d9c8a9", alpha=0.5, lw=0)
+    ground.set_ylabel("elevation [m]", fontsize=8, color="#8c6d31")
+    ground.tick_params(labelsize=8)
+    axis.set_zorder(ground.get_zorder() + 1)
+    axis.patch.set_visible(False)
+
+
 def ten_panel_figure(
     signal: Mapping[str, np.ndarray],
     title: str,
@@ -82,12 +92,7 @@ def overlay_figure(
     figure, axes = plt.subplots(2, 2, figsize=(12, 8))
     figure.subplots_adjust(left=0.06, right=0.94, bottom=0.07, top=0.92, hspace=0.3, wspace=0.28)
     speed_axis, energy_axis, voltage_axis, current_axis = axes.flat
-    ground = speed_axis.twinx()
-    ground.fill_between(elevation[0], elevation[1], elevation[1].min() - 0.05, color="#d9c8a9", alpha=0.5, lw=0)
-    ground.set_ylabel("elevation [m]", fontsize=8, color="#8c6d31")
-    ground.tick_params(labelsize=8)
-    speed_axis.set_zorder(ground.get_zorder() + 1)
-    speed_axis.patch.set_visible(False)
+    _draw_ground(speed_axis, elevation)
     for name, signal in runs:
         cut = _decimate(signal)
         colour = SCHEME_COLOURS.get(name)
@@ -124,12 +129,7 @@ def optimum_figure(optimum, elevation: tuple[np.ndarray, np.ndarray], speed_limi
     figure, (speed_axis, voltage_axis) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
     figure.subplots_adjust(left=0.08, right=0.92, bottom=0.08, top=0.91, hspace=0.12)
     for axis in (speed_axis, voltage_axis):
-        ground = axis.twinx()
-        ground.fill_between(elevation[0], elevation[1], elevation[1].min() - 0.05, color="#d9c8a9", alpha=0.5, lw=0)
-        ground.set_ylabel("elevation [m]", fontsize=8, color="#8c6d31")
-        ground.tick_params(labelsize=8)
-        axis.set_zorder(ground.get_zorder() + 1)
-        axis.patch.set_visible(False)
+        _draw_ground(axis, elevation)
         axis.grid(alpha=0.3)
     speed_axis.plot(optimum.position_m, optimum.speed_mps, color="k", lw=1.4)
     speed_axis.axhline(speed_limit_mps, color="#d62728", lw=0.8, ls=":")

@@ -8,8 +8,6 @@ sees ``horizon_s`` times the rated speed of road ahead.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Sequence
 
 from offroad_mpc.controllers.economic_mpc import EconomicMPC
@@ -18,6 +16,7 @@ from offroad_mpc.runner import metric_settings
 from offroad_mpc.scenario import Scenario
 from offroad_mpc.simulate import simulate
 from offroad_mpc.metrics import summarize
+from offroad_mpc.study.parallel import parallel_map
 
 HORIZONS_S = (4.0, 6.0, 8.0, 12.0, 16.0, 18.0)
 
@@ -50,14 +49,6 @@ def horizon_study(
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """One row per (scheme, horizon)."""
-    data = scenario.model_dump(exclude={"base_directory"})
-    data["base_directory"] = scenario.base_directory
+    data = scenario.to_data()
     jobs = [(data, scheme, float(h), blocking_steps) for scheme in schemes for h in horizons_s]
-    workers = workers or max(1, min(2, os.cpu_count() or 1))
-    rows: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for number, row in enumerate(pool.map(_case, jobs), start=1):
-            rows.append(row)
-            if progress:
-                progress(number, len(jobs))
-    return rows
+    return parallel_map(_case, jobs, workers, progress)

@@ -22,16 +22,17 @@ from __future__ import annotations
 import itertools
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from offroad_mpc.controllers.schemes import SpeedPIDSettings, _speed_pid
-from offroad_mpc.metrics import MetricSettings, summarize
+from offroad_mpc.metrics import summarize
+from offroad_mpc.runner import metric_settings
 from offroad_mpc.scenario import Scenario
 from offroad_mpc.simulate import simulate
+from offroad_mpc.study.parallel import default_workers, parallel_map
 
 
 @dataclass(frozen=True)
@@ -101,8 +102,7 @@ def evaluate(scenario: Scenario, kp: float, ki: float, kd: float) -> Candidate:
     plant = scenario.build_plant()
     trajectory = simulate(plant, controller, scenario.simulation.duration_s)
     sim = scenario.simulation
-    metric_settings = MetricSettings(sim.window, sim.speed_limit_mps, sim.stall_speed_fraction, sim.stall_duration_s)
-    summary = summarize(trajectory, metric_settings)
+    summary = summarize(trajectory, metric_settings(scenario))
     t = trajectory.time_s
     within = t <= sim.window + 1e-12
     error = np.abs(controller.reference_rad_s - trajectory.column("motor_speed_rad_s"))[within]
@@ -124,22 +124,8 @@ def _evaluate_many(
     workers: int,
     progress: Callable[[int, int], None] | None,
 ) -> list[Candidate]:
-    data = scenario.model_dump(exclude={"base_directory"})
-    data["base_directory"] = scenario.base_directory
-    jobs = [(data, *g) for g in gains]
-    results: list[Candidate] = []
-    if workers <= 1:
-        for number, job in enumerate(jobs, start=1):
-            results.append(_evaluate_packed(job))
-            if progress:
-                progress(number, len(jobs))
-        return results
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for number, candidate in enumerate(pool.map(_evaluate_packed, jobs, chunksize=4), start=1):
-            results.append(candidate)
-            if progress:
-                progress(number, len(jobs))
-    return results
+    data = scenario.to_data()
+    return parallel_map(_evaluate_packed, [(data, *g) for g in gains], workers, progress, chunksize=4)
 
 
 def search_gains(
@@ -153,7 +139,7 @@ def search_gains(
     progress: Callable[[int, int], None] | None = None,
 ) -> SearchResult:
     """Grid search over (Kp, Ki, Kd), then coordinate-wise refinement around the best point."""
-    workers = workers if workers is not None else max(1, min(2, os.cpu_count() or 1))
+    workers = workers if workers is not None else default_workers()
     coarse = log_grid(low, high, points_per_decade)
     evaluated = _evaluate_many(scenario, list(itertools.product(coarse, coarse, coarse)), workers, progress)
     best = min(evaluated, key=Candidate.rank_key)

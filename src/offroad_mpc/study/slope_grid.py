@@ -8,14 +8,13 @@ draws at most 0.4 of the PID's energy to cross wherever the PID crosses.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from offroad_mpc.runner import run_optimum
 from offroad_mpc.scenario import Scenario, TerrainSpec
+from offroad_mpc.study.parallel import parallel_map
 
 SCHEMES = ("economic_mpc", "pid_voltage", "pid_voltage_tuned")
 
@@ -47,17 +46,9 @@ def slope_grid(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    data = scenario.model_dump(exclude={"base_directory"})
-    data["base_directory"] = scenario.base_directory
+    data = scenario.to_data()
     jobs = [(data, float(d), float(u)) for d in downhills_deg for u in uphills_deg]
-    workers = workers or max(1, min(2, os.cpu_count() or 1))
-    rows = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for number, row in enumerate(pool.map(_case, jobs), start=1):
-            rows.append(row)
-            if progress:
-                progress(number, len(jobs))
-    return rows
+    return parallel_map(_case, jobs, workers, progress)
 
 
 def check(rows: list[dict[str, Any]], pid_ratio: float = 0.4) -> dict[str, Any]:

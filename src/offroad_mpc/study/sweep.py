@@ -8,7 +8,6 @@ default; a Dask distributed scheduler gives the same rows.
 
 from __future__ import annotations
 
-import os
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -20,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
 from offroad_mpc.scenario import Scenario, TerrainSpec
+from offroad_mpc.study.parallel import default_workers
 from offroad_mpc.study.store import ResultStore, config_hash
 
 HORIZON_SCHEMES = ("mpc_voltage", "economic_mpc")
@@ -95,7 +95,8 @@ def cases(spec: StudySpec, scenario: Scenario) -> list[tuple[str, dict[str, Any]
                                 settings["blocking_steps"] = spec.blocking_steps
                         if scheme == "economic_mpc" and horizon is not None:
                             settings["horizon_s"] = horizon
-                        data = scenario.model_dump(exclude={"base_directory"})
+                        data = scenario.to_data()
+                        data.pop("base_directory")
                         data["robot"] = robot.model_dump()
                         data["terrain"] = TerrainSpec(downhill_deg=down, uphill_deg=up).model_dump()
                         data["schemes"] = {**data["schemes"], scheme: settings}
@@ -176,7 +177,7 @@ def sweep(
         total = len(missing)
         if progress:
             progress(0, total)
-        workers = workers or max(1, min(2, os.cpu_count() or 1))
+        workers = workers or default_workers()
         results = _dask(missing, scheduler) if scheduler is not None else _local(missing, workers)
         failed = 0
         for number, (key, case, summary, error, elapsed) in enumerate(results, start=1):

@@ -1,0 +1,37 @@
+"""Run a function over jobs in worker processes, in order, reporting progress."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Callable, Sequence
+
+
+def default_workers() -> int:
+    """Two at most: the machines this runs on have two cores."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def parallel_map(
+    function: Callable[[Any], Any],
+    jobs: Sequence[Any],
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    chunksize: int = 1,
+) -> list[Any]:
+    """``[function(job) for job in jobs]`` in ``workers`` processes (inline for one worker)."""
+    workers = workers or default_workers()
+    results: list[Any] = []
+    if workers <= 1:
+        mapped = map(function, jobs)
+        for number, result in enumerate(mapped, start=1):
+            results.append(result)
+            if progress:
+                progress(number, len(jobs))
+        return results
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for number, result in enumerate(pool.map(function, jobs, chunksize=chunksize), start=1):
+            results.append(result)
+            if progress:
+                progress(number, len(jobs))
+    return results
