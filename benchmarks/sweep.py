@@ -1,4 +1,4 @@
-"""Sweep throughput: 1 vs 2 workers on a small study, time per run per controller, and the
+"""Sweep throughput: 1 vs 2 workers on a 60-run study, time per run per controller, and the
 extrapolated wall time of the default study (48 x 14 one-degree grid, PID-V, MPC-V at 6 horizons,
 economic MPC at 6 horizons).
 
@@ -39,8 +39,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path)
     arguments = parser.parse_args()
-    spec = StudySpec(downhill=AngleRange(start=-47, stop=0, step=15.6667), uphill=AngleRange(start=0, stop=13, step=6.5),
-                     schemes=["pid_voltage", "economic_mpc"], horizons_s=[4.0])
+    # 5 x 4 cases x (PID-V, economic MPC, MPC-V at 4 s) = 60 runs, about 30 s on one worker: large
+    # enough that the pool's start-up does not hide the speed-up
+    spec = StudySpec(downhill=AngleRange(start=-47, stop=0, step=11.75), uphill=AngleRange(start=0, stop=13, step=4.3333),
+                     schemes=["pid_voltage", "economic_mpc", "mpc_voltage"], horizons_s=[4.0])
     one, rows = timed_sweep(spec, 1)
     two, _ = timed_sweep(spec, 2)
     per_run = {}

@@ -161,3 +161,19 @@ def test_report_of_a_small_study(tmp_path):
     assert (tmp_path / "report" / "study_horizon.png").exists()
     grid = failure_map(rows, "pid_voltage")
     assert grid.splitlines()[0].startswith("down \\ up") and ("X" in grid or "." in grid)
+
+
+def _blas_threads() -> int:
+    from threadpoolctl import threadpool_info
+
+    return max((info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"), default=1)
+
+
+def test_runs_in_workers_and_inline_use_one_blas_thread():
+    # two workers with threaded BLAS on two cores fight over them (docs/study.md)
+    from offroad_mpc.workers import single_blas_thread, worker_pool
+
+    with worker_pool(1) as pool:
+        assert pool.submit(_blas_threads).result() == 1
+    with single_blas_thread():
+        assert _blas_threads() == 1

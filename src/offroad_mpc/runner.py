@@ -141,18 +141,21 @@ def run_schemes_parallel(
     With ``figure_directory`` each run's ten-panel figure is rendered by the process that ran it.
     """
     data = scenario.to_data()
+    from offroad_mpc.workers import single_blas_thread, worker_pool
+
     if workers <= 1 or len(schemes) <= 1:
         results = []
         for name in schemes:
-            results.append(_run_packed((data, name, figure_directory)))
+            with single_blas_thread():
+                results.append(_run_packed((data, name, figure_directory)))
             if done:
                 done()
         return results
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     order = sorted(schemes, key=lambda n: (n not in SLOW_FIRST, SLOW_FIRST.index(n) if n in SLOW_FIRST else 0))
     finished: dict[str, RunResult] = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with worker_pool(workers) as pool:
         futures = {pool.submit(_run_packed, (data, name, figure_directory)): name for name in order}
         for future in as_completed(futures):
             finished[futures[future]] = future.result()

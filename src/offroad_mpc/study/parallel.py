@@ -1,10 +1,14 @@
-"""Run a function over jobs in worker processes, in order, reporting progress."""
+"""Run a function over jobs in worker processes, in order, reporting progress.
+
+Every job runs with one BLAS thread (see :mod:`offroad_mpc.workers`).
+"""
 
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Sequence
+
+from offroad_mpc.workers import single_blas_thread, worker_pool
 
 
 def default_workers() -> int:
@@ -23,13 +27,13 @@ def parallel_map(
     workers = workers or default_workers()
     results: list[Any] = []
     if workers <= 1:
-        mapped = map(function, jobs)
-        for number, result in enumerate(mapped, start=1):
-            results.append(result)
-            if progress:
-                progress(number, len(jobs))
+        with single_blas_thread():
+            for number, result in enumerate(map(function, jobs), start=1):
+                results.append(result)
+                if progress:
+                    progress(number, len(jobs))
         return results
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with worker_pool(workers) as pool:
         for number, result in enumerate(pool.map(function, jobs, chunksize=chunksize), start=1):
             results.append(result)
             if progress:

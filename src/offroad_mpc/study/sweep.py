@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
 from offroad_mpc.scenario import Scenario, TerrainSpec
 from offroad_mpc.study.parallel import default_workers
+from offroad_mpc.workers import limit_blas_threads, single_blas_thread, worker_pool
 from offroad_mpc.study.store import ResultStore, config_hash
 
 HORIZON_SCHEMES = ("mpc_voltage", "economic_mpc")
@@ -128,11 +129,13 @@ def run_case(arguments: tuple[str, dict[str, Any], dict[str, Any]]) -> tuple[str
 def _local(jobs, workers: int) -> Iterator[tuple]:
     if workers <= 1:
         for job in jobs:
-            yield run_case(job)
+            with single_blas_thread():
+                result = run_case(job)
+            yield result
         return
     pending = set()
     queue = iter(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with worker_pool(workers) as pool:
         for job in queue:
             pending.add(pool.submit(run_case, job))
             if len(pending) >= 2 * workers:
@@ -146,6 +149,11 @@ def _local(jobs, workers: int) -> Iterator[tuple]:
                     pending.add(pool.submit(run_case, job))
 
 
+def _dask_case(job: dict) -> tuple:
+    limit_blas_threads()  # a Dask worker process: one BLAS thread, as the local workers
+    return run_case(job)
+
+
 def _dask(jobs, address: str) -> Iterator[tuple]:
     try:
         from dask.distributed import Client, as_completed
@@ -153,7 +161,7 @@ def _dask(jobs, address: str) -> Iterator[tuple]:
         raise InputError("--scheduler needs dask[distributed] (pip install -e .[dask])") from None
     client = address if not isinstance(address, str) else Client(address)
     try:
-        futures = client.map(run_case, jobs, pure=False)
+        futures = client.map(_dask_case, jobs, pure=False)
         for future in as_completed(futures):
             yield future.result()
     finally:
