@@ -141,3 +141,14 @@ def test_slip_warning_follows_the_adhesion_limit(params):
     assert stalled["slip_warning"]
     grippy = summarize(simulate(Plant(params.replace(adhesion_coefficient=0.6), climb), ConstantCommand("c", Converter.VOLTAGE, 4.3), 3.0))
     assert not grippy["slip_warning"]
+
+
+def test_a_motor_faster_than_the_integration_step_keeps_its_energy_ledger():
+    # found by the property test above: L_a/R_a = 0.2 ms below the 0.25 ms step closed the
+    # ledger to 2.6 % only; the plant now halves its step below the electrical time constant
+    params = RobotParams.create(mass_kg=1.0, armature_resistance_ohm=0.5, armature_inductance_H=1e-4,
+                                rolling_resistance=0.0, gearbox_efficiency=1.0)
+    plant = Plant(params, Terrain.from_segments([(1.0, 0.0)]))
+    assert plant.step_s <= params.electrical_time_constant_s
+    trajectory = simulate(plant, ConstantCommand("c", Converter.VOLTAGE, 3.0), 1.0)
+    assert energy_balance(trajectory)["residual_relative"] <= 1e-4

@@ -81,7 +81,7 @@ class Plant:
     terrain
         Road profile.
     step_s
-        Integration sub-step [s].
+        Integration sub-step [s]; halved until it is at most the electrical time constant.
     road_indexing
         ``"position"`` (physical: the slope is looked up at the robot's position) or ``"time"``
         (reproduction aid for the thesis's Simulink "Road data" block: the slope is a function of
@@ -108,6 +108,11 @@ class Plant:
         self.params = params
         self.terrain = terrain
         self.step_s = float(step_s)
+        # the power quadrature needs the current transient resolved: a motor whose electrical
+        # time constant L_a/R_a is shorter than the step gets the step halved until it is not
+        # (a 0.2 ms motor at 0.25 ms closed its energy ledger to 2.6 % only)
+        while self.step_s > params.electrical_time_constant_s:
+            self.step_s /= 2.0
         self.road_indexing: RoadIndexing = road_indexing
         self.nominal_speed_mps = nominal
         self._p = self._parameter_vector()
