@@ -1,7 +1,9 @@
-"""Machine description for benchmark reports."""
+"""Machine description for benchmark reports, and the common end of every report."""
 
+import json
 import os
 import platform
+from pathlib import Path
 
 import numpy
 
@@ -23,3 +25,10 @@ def machine() -> dict[str, object]:
         "numpy": numpy.__version__,
         "system": platform.system(),
     }
+
+
+def finish(report: dict, json_path: Path | None) -> None:
+    """Print the machine line and write ``report`` as JSON when asked."""
+    print(f"machine: {report['machine']}")
+    if json_path:
+        json_path.write_text(json.dumps(report, indent=2) + "\n")

@@ -18,7 +18,6 @@ the same QP (CVXPY + Clarabel, tolerances 1e-12) at the identical state.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -28,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _machine import machine  # noqa: E402
+from _machine import finish, machine  # noqa: E402
 
 from offroad_mpc.lti import motor_voltage_model  # noqa: E402
 from offroad_mpc.mpc import Constraints, MPCController, MPCModel, Weights  # noqa: E402
@@ -217,9 +216,7 @@ def main() -> None:
     }
     if report["ratio_cvxpy"]:
         print(f"speed-up: {report['ratio_cvxpy']:.0f}x over CVXPY" + (f", {report['ratio_dompc']:.0f}x over do-mpc" if report["ratio_dompc"] else ""))
-    print(f"machine: {report['machine']}")
-    if arguments.json:
-        arguments.json.write_text(json.dumps(report, indent=2) + "\n")
+    finish(report, arguments.json)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,6 @@ the relative difference in electrical input energy.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import sys
@@ -19,7 +18,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _machine import machine  # noqa: E402
+from _machine import finish, machine  # noqa: E402
 
 from offroad_mpc.params import RobotParams  # noqa: E402
 from offroad_mpc.plant import Plant  # noqa: E402
@@ -71,9 +70,7 @@ def main() -> None:
             f"Radau {row['radau_median_s']:6.2f} s  speed-up {row['speedup']:6.0f}x  "
             f"energy difference {row['energy_relative_difference']:.1e}"
         )
-    print(f"machine: {report['machine']}")
-    if arguments.json:
-        arguments.json.write_text(json.dumps(report, indent=2) + "\n")
+    finish(report, arguments.json)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ same session, the same command without figures, and reports medians.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import subprocess
 import sys
@@ -18,7 +17,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _machine import machine  # noqa: E402
+from _machine import finish, machine  # noqa: E402
 
 
 def timed(arguments: list[str], repeats: int) -> list[float]:
@@ -47,9 +46,7 @@ def main() -> None:
     }
     print(f"offroad-mpc run:               median {report['run_median_s']:.2f} s of {arguments.repeats} ({', '.join(f'{t:.2f}' for t in full)})")
     print(f"offroad-mpc run --no-figures:  median {report['run_no_figures_median_s']:.2f} s")
-    print(f"machine: {report['machine']}")
-    if arguments.json:
-        arguments.json.write_text(json.dumps(report, indent=2) + "\n")
+    finish(report, arguments.json)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ economic MPC at 6 horizons).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -16,7 +15,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _machine import machine  # noqa: E402
+from _machine import finish, machine  # noqa: E402
 
 from offroad_mpc.scenario import Scenario  # noqa: E402
 from offroad_mpc.study.store import ResultStore  # noqa: E402
@@ -72,9 +71,7 @@ def main() -> None:
     for label, value in sorted(medians.items()):
         print(f"  {label:22s} {value:6.2f} s per run")
     print(f"default study (672 cases x 13 runs) estimate on 2 workers: {report['default_study_estimate_2_workers_min']:.0f} min")
-    print(f"machine: {report['machine']}")
-    if arguments.json:
-        arguments.json.write_text(json.dumps(report, indent=2) + "\n")
+    finish(report, arguments.json)
 
 
 if __name__ == "__main__":

@@ -8,11 +8,12 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from pydantic import ValidationError
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from offroad_mpc.errors import InputError
+from offroad_mpc.errors import InputError, input_error_from_validation
 
 app = typer.Typer(
     add_completion=False,
@@ -438,14 +439,8 @@ def sweep(
     if changes:
         try:
             spec = StudySpec(**{**spec.model_dump(), **{k: (v.model_dump() if hasattr(v, "model_dump") else v) for k, v in changes.items()}})
-        except Exception as error:
-            from pydantic import ValidationError
-
-            from offroad_mpc.errors import input_error_from_validation
-
-            if isinstance(error, ValidationError):
-                raise input_error_from_validation(error, StudySpec, prefix="study") from None
-            raise
+        except ValidationError as error:
+            raise input_error_from_validation(error, StudySpec, prefix="study") from None
     scenario = _scenario(config, None, None, None)
     with Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console, disable=quiet) as progress:

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
-from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
+from offroad_mpc.errors import InputError, load_toml_model
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3}
 CURRENT_UNITS = {"A": 1.0, "mA": 1e-3}
@@ -47,12 +47,7 @@ class LogMapping(BaseModel):
     def load(cls, path: str | Path | None) -> "LogMapping":
         if path is None:
             return cls()
-        file = Path(path)
-        data = read_toml(file, "log mapping")
-        try:
-            return cls(**data.get("log", data))
-        except ValidationError as error:
-            raise InputError(f"log mapping {file}: {input_error_from_validation(error, cls, prefix='log')}") from None
+        return load_toml_model(cls, path, "log mapping", section="log")
 
 
 @dataclass(frozen=True)

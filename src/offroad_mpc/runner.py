@@ -145,11 +145,11 @@ def run_schemes_parallel(
 
     if workers <= 1 or len(schemes) <= 1:
         results = []
-        for name in schemes:
-            with single_blas_thread():
+        with single_blas_thread():
+            for name in schemes:
                 results.append(_run_packed((data, name, figure_directory)))
-            if done:
-                done()
+                if done:
+                    done()
         return results
     from concurrent.futures import as_completed
 

@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
+from offroad_mpc.errors import input_error_from_validation, load_toml_model
 from offroad_mpc.params import RobotParams
 from offroad_mpc.plant import DEFAULT_STEP_S, Plant
 from offroad_mpc.terrain import Terrain, named_terrain, parse_terrain
@@ -121,13 +121,7 @@ class Scenario(BaseModel):
     @classmethod
     def load(cls, path: str | Path) -> "Scenario":
         """Read a TOML scenario file; errors name the file and the field."""
-        file = Path(path)
-        data = read_toml(file, "scenario")
-        try:
-            scenario = cls(**data, base_directory=str(file.parent))
-        except ValidationError as error:
-            raise InputError(f"scenario {file}: {input_error_from_validation(error, cls)}") from None
-        return scenario
+        return load_toml_model(cls, path, "scenario", base_directory=str(Path(path).parent))
 
     def to_data(self) -> dict[str, Any]:
         """Plain data that ``Scenario.create(**data)`` turns back into this scenario (for worker processes)."""

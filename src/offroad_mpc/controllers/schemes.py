@@ -131,28 +131,28 @@ def _p_current(params: RobotParams, values: dict[str, Any]) -> Controller:
     )
 
 
-class MPCVoltageSettings(_Settings):
-    """Thesis 2.3.3 MPC-V (p = m = 400, Ts 0.02, weights V 1, w 0.1, I 0.1) with terrain preview."""
+class _PreviewMPCSettings(_Settings):
+    """What MPC-V and MPC-I share: horizon, period, speed weight, terrain preview."""
 
     horizon_steps: int = Field(400, ge=2, le=2000)
     period_s: float = Field(0.02, gt=0, le=1)
-    weight_voltage: float = Field(1.0, ge=0, le=1e6)
     weight_speed: float = Field(0.1, ge=0, le=1e6)
-    weight_current: float = Field(0.1, ge=0, le=1e6)
     preview: bool = True
     preview_iterations: int = Field(4, ge=1, le=20)
+
+
+class MPCVoltageSettings(_PreviewMPCSettings):
+    """Thesis 2.3.3 MPC-V (p = m = 400, Ts 0.02, weights V 1, w 0.1, I 0.1) with terrain preview."""
+
+    weight_voltage: float = Field(1.0, ge=0, le=1e6)
+    weight_current: float = Field(0.1, ge=0, le=1e6)
     blocking_steps: int = Field(1, ge=1, le=100, description="moves held in groups of this many steps (1: m = p)")
 
 
-class MPCCurrentSettings(_Settings):
+class MPCCurrentSettings(_PreviewMPCSettings):
     """Thesis 2.3.4 MPC-I (Porter-Bradshaw model); weights assumed as MPC-V's (the thesis gives none)."""
 
-    horizon_steps: int = Field(400, ge=2, le=2000)
-    period_s: float = Field(0.02, gt=0, le=1)
     weight_current: float = Field(1.0, ge=0, le=1e6)
-    weight_speed: float = Field(0.1, ge=0, le=1e6)
-    preview: bool = True
-    preview_iterations: int = Field(4, ge=1, le=20)
 
 
 class EconomicMPCSettings(_Settings):

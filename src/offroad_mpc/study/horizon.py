@@ -10,31 +10,37 @@ from __future__ import annotations
 
 from typing import Any, Callable, Sequence
 
-from offroad_mpc.controllers.economic_mpc import EconomicMPC
-from offroad_mpc.controllers.mpc_voltage import MPCVoltage
-from offroad_mpc.runner import metric_settings
+from offroad_mpc.runner import run_scheme
 from offroad_mpc.scenario import Scenario
-from offroad_mpc.simulate import simulate
-from offroad_mpc.metrics import summarize
 from offroad_mpc.study.parallel import parallel_map
 
 HORIZONS_S = (4.0, 6.0, 8.0, 12.0, 16.0, 18.0)
+FREE_MOVES_MAX_STEPS = 400
+"""MPC-V horizons up to this many steps (8 s) keep every move free (m = p, as the thesis)."""
+
+
+def settings_for_horizon(scheme: str, horizon_s: float, settings: dict[str, Any], blocking_steps: int) -> dict[str, Any]:
+    """A scheme's settings with its prediction horizon set to ``horizon_s`` seconds.
+
+    MPC-V: the horizon in steps of its period, moves blocked in groups of ``blocking_steps``
+    beyond :data:`FREE_MOVES_MAX_STEPS`; the economic MPC: ``horizon_s``. Other schemes unchanged.
+    """
+    out = dict(settings)
+    if scheme == "mpc_voltage":
+        steps = round(horizon_s / float(out.get("period_s", 0.02)))
+        out["horizon_steps"] = steps
+        if steps > FREE_MOVES_MAX_STEPS and blocking_steps > 1:
+            out["blocking_steps"] = blocking_steps
+    elif scheme == "economic_mpc":
+        out["horizon_s"] = horizon_s
+    return out
 
 
 def _case(arguments: tuple[dict[str, Any], str, float, int]) -> dict[str, Any]:
     data, scheme, horizon_s, blocking_steps = arguments
-    scenario = Scenario.create(**data)
-    params = scenario.robot
-    period = 0.02
-    steps = int(round(horizon_s / period))
-    if scheme == "mpc_voltage":
-        blocks = None
-        if steps > 400 and blocking_steps > 1:
-            blocks = [blocking_steps] * (steps // blocking_steps) + ([steps % blocking_steps] if steps % blocking_steps else [])
-        controller = MPCVoltage(params, horizon=steps, control_horizon=blocks)
-    else:
-        controller = EconomicMPC(params, horizon_s=horizon_s, window_s=scenario.simulation.window)
-    summary = summarize(simulate(scenario.build_plant(), controller, scenario.simulation.duration_s), metric_settings(scenario))
+    settings = settings_for_horizon(scheme, horizon_s, data["schemes"].get(scheme, {}), blocking_steps)
+    scenario = Scenario.create(**{**data, "schemes": {**data["schemes"], scheme: settings}})
+    summary = run_scheme(scenario, scheme).summary
     return {"scheme": scheme, "horizon_s": horizon_s, **{k: summary[k] for k in (
         "crossed", "crossing_time_s", "energy_J", "energy_drawn_J", "energy_drawn_to_cross_J", "max_speed_mps",
         "final_position_m", "stalled", "practicable")}}

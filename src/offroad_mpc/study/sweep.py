@@ -15,10 +15,11 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from offroad_mpc.errors import InputError, input_error_from_validation, read_toml
+from offroad_mpc.errors import InputError, load_toml_model
 from offroad_mpc.scenario import Scenario, TerrainSpec
+from offroad_mpc.study.horizon import settings_for_horizon
 from offroad_mpc.study.parallel import default_workers
 from offroad_mpc.workers import limit_blas_threads, single_blas_thread, worker_pool
 from offroad_mpc.study.store import ResultStore, config_hash
@@ -67,12 +68,7 @@ class StudySpec(BaseModel):
 
     @classmethod
     def load(cls, path: str | Path) -> "StudySpec":
-        file = Path(path)
-        data = read_toml(file, "study")
-        try:
-            return cls(**data.get("study", data))
-        except ValidationError as error:
-            raise InputError(f"study {file}: {input_error_from_validation(error, cls, prefix='study')}") from None
+        return load_toml_model(cls, path, "study", section="study")
 
 
 def cases(spec: StudySpec, scenario: Scenario) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
@@ -89,13 +85,8 @@ def cases(spec: StudySpec, scenario: Scenario) -> list[tuple[str, dict[str, Any]
                 for down in spec.downhill.values():
                     for up in spec.uphill.values():
                         settings = dict(scenario.schemes.get(scheme, {}))
-                        if scheme == "mpc_voltage" and horizon is not None:
-                            steps = int(round(horizon / 0.02))
-                            settings["horizon_steps"] = steps
-                            if steps > 400 and spec.blocking_steps > 1:
-                                settings["blocking_steps"] = spec.blocking_steps
-                        if scheme == "economic_mpc" and horizon is not None:
-                            settings["horizon_s"] = horizon
+                        if horizon is not None:
+                            settings = settings_for_horizon(scheme, horizon, settings, spec.blocking_steps)
                         data = scenario.to_data()
                         data.pop("base_directory")
                         data["robot"] = robot.model_dump()
@@ -128,10 +119,9 @@ def run_case(arguments: tuple[str, dict[str, Any], dict[str, Any]]) -> tuple[str
 
 def _local(jobs, workers: int) -> Iterator[tuple]:
     if workers <= 1:
-        for job in jobs:
-            with single_blas_thread():
-                result = run_case(job)
-            yield result
+        with single_blas_thread():
+            for job in jobs:
+                yield run_case(job)
         return
     pending = set()
     queue = iter(jobs)
