@@ -207,13 +207,14 @@ def horizon(
     output.mkdir(parents=True, exist_ok=True)
     from offroad_mpc.report.outputs import atomic_write_text
 
-    atomic_write_text(output / "horizon.json", json.dumps({"terrain": scenario.build_terrain().to_dict(), "rows": rows}, indent=2) + "\n")
+    road = scenario.build_terrain()
+    atomic_write_text(output / "horizon.json", json.dumps({"terrain": road.to_dict(), "rows": rows}, indent=2) + "\n")
     lines = ["| scheme | horizon [s] | crossed | drawn [J] | drawn to cross [J] | x end [m] |", "|---|---|---|---|---|---|"]
     for r in rows:
         cross = "–" if r["energy_drawn_to_cross_J"] is None else f"{r['energy_drawn_to_cross_J']:.2f}"
         lines.append(f"| {r['scheme']} | {r['horizon_s']:g} | {'yes' if r['crossed'] else 'no'} | {r['energy_drawn_J']:.2f} | {cross} | {r['final_position_m']:.2f} |")
     atomic_write_text(output / "horizon.md", "\n".join(lines) + "\n")
-    horizon_figure(rows, scenario.build_terrain().name, output / "horizon.png")
+    horizon_figure(rows, road.name, output / "horizon.png")
     if not quiet:
         stdout.print("\n".join(lines))
         stdout.print(f"written to {output}/horizon.json, horizon.md, horizon.png")
