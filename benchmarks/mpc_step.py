@@ -8,7 +8,8 @@ w 0.1, I 0.1, |V| <= 4.3 hard, w >= 0 soft (one slack, ECR weight 1e5). The clos
 the linear model with a load step in the preview larger than the stall torque (0.08 N m against
 0.048 N m), so the slack is active for much of the run.
 
-Reported: the median step time of this engine (estimation + QP + diagnostics), of CVXPY with a
+Reported: the median step time of this engine (estimation + QP + diagnostics; its default
+stage-wise active-set solver, and the same engine on the condensed QP with DAQP), of CVXPY with a
 parametrized problem (OSQP and Clarabel; the fastest that converges counts, the others' status is
 reported) and of do-mpc 5.x with IPOPT on its closest formulation (``pip install -e .[bench]``).
 Move agreement: at every CVXPY-checked step the engine's move is compared with an exact solve of
@@ -39,13 +40,14 @@ TS = 0.02
 BENCH_REFERENCE = (RobotParams().rated_motor_speed_rad_s, 0.25)
 
 
-def thesis_mpc_v(params: RobotParams, horizon: int = HORIZON) -> MPCController:
+def thesis_mpc_v(params: RobotParams, horizon: int = HORIZON, solver: str = "auto") -> MPCController:
     model = MPCModel.create(motor_voltage_model(params), sample_time=TS, manipulated=[0],
                             measured_disturbances=[1], unmeasured_disturbances=[2])
     return MPCController(
         model, prediction_horizon=horizon, control_horizon=horizon,
         weights=Weights(outputs=[0.1, 0.1], inputs=1.0, input_rates=0.0, ecr=1e5),
         constraints=Constraints(u_min=-4.3, u_max=4.3, y_min=[0.0, -np.inf], y_min_ecr=[1.0, 0.0]),
+        solver=solver,
     )
 
 
@@ -55,8 +57,8 @@ def load_profile(steps: int, horizon: int) -> np.ndarray:
     return load
 
 
-def run_ours(params: RobotParams, steps: int):
-    controller = thesis_mpc_v(params)
+def run_ours(params: RobotParams, steps: int, solver: str = "auto"):
+    controller = thesis_mpc_v(params, solver=solver)
     plant = controller.model.system
     load = load_profile(steps, HORIZON)
     reference = [params.rated_motor_speed_rad_s, 0.25]
@@ -183,10 +185,17 @@ def main() -> None:
     run_ours(params, 3)  # warm up imports and caches
     controller, times, records = run_ours(params, arguments.steps)
     ours = statistics.median(times)
+    # the same engine on the condensed QP (dense DAQP, warm-started): what the stage-wise solver replaced
+    run_ours(params, 3, "daqp")
+    _, condensed_times, condensed_records = run_ours(params, arguments.steps, "daqp")
+    condensed = statistics.median(condensed_times)
+    condensed_diff = max(abs(a[3] - b[3]) for a, b in zip(records, condensed_records))
     diff, checked, slack_steps = agreement(controller, records, arguments.check_every)
     constrained = sum(not r[4].unconstrained for r in records)
     print(f"ours: median {ours * 1e3:.3f} ms over {len(times)} steps (p = m = {HORIZON}); "
           f"{constrained} steps needed the QP, slack active at {sum(r[4].slack > 1e-9 for r in records)}")
+    print(f"same engine, condensed QP + DAQP: median {condensed * 1e3:.3f} ms ({condensed / ours:.1f}x slower), "
+          f"moves within {condensed_diff:.1e} V")
     print(f"move agreement with CVXPY + Clarabel (1e-12): max |dV| = {diff:.2e} V over {checked} steps ({slack_steps} with slack)")
     cvxpy_results = {}
     for solver in ("OSQP", "CLARABEL"):
@@ -209,6 +218,9 @@ def main() -> None:
         "machine": machine(),
         "steps": arguments.steps,
         "qp_steps": constrained,
+        "solver": controller.solver_name,
+        "condensed_daqp_ms": condensed * 1e3,
+        "condensed_max_abs_move_diff_V": condensed_diff,
         "cvxpy": cvxpy_results,
         "dompc_status": dompc_status,
         "ratio_cvxpy": None if cvxpy_ms is None else cvxpy_ms / (ours * 1e3),

@@ -35,8 +35,9 @@ from offroad_mpc.errors import InputError
 from offroad_mpc.estimation import KalmanGain, augment_with_disturbances, kalman_gain
 from offroad_mpc.lti import structure, velocity_form
 from offroad_mpc.mpc.model import MPCModel
-from offroad_mpc.mpc.prediction import Prediction, blocking_matrix, build_lti_prediction, build_prediction
+from offroad_mpc.mpc.prediction import Prediction, blocking_matrix, build_prediction
 from offroad_mpc.mpc.qp import QPResult, QPSolver, make_solver
+from offroad_mpc.mpc.stagewise import StagewiseQP, StagewiseResult, unsupported_reason
 
 DEFAULT_ECR_WEIGHT = 1e5
 """Slack weight rho_eps (the toolbox's ``Weights.ECR`` default)."""
@@ -111,11 +112,14 @@ class StepInfo:
     _previous_input: np.ndarray = field(repr=False, default=None)
     _prediction: Prediction = field(repr=False, default=None)
     _result: QPResult | None = field(repr=False, default=None)
+    _stagewise: StagewiseResult | None = field(repr=False, default=None)
 
     @property
     def active_constraints(self) -> list[tuple[str, int, int]]:
         """Active constraints as ``(kind, step, signal)``: ``u_bound``, ``du_max``, ``y_min``, ..."""
         c, result = self._controller, self._result
+        if self._stagewise is not None:
+            return list(self._stagewise.active)
         if result is None or not result.success:
             return []
         active = [c._row_labels[k] for k in result.active_rows]
@@ -132,12 +136,16 @@ class StepInfo:
     def predicted_inputs(self) -> np.ndarray:
         """u(k) .. u(k+p-1), shape (p, nu)."""
         c = self._controller
+        if self._stagewise is not None:
+            return self._stagewise.inputs
         return (c._E @ self._decision[: c._nz]).reshape(c.horizon, c.model.nu)
 
     @property
     def predicted_states(self) -> np.ndarray:
         """Augmented states x(k) .. x(k+p), shape (p+1, n)."""
         c, pr = self._controller, self._prediction
+        if self._stagewise is not None:
+            return self._stagewise.states
         flat = pr.state_x @ self.state_estimate + pr.state_u @ self.predicted_inputs.ravel() + pr.state_v @ self._preview.ravel()
         return flat.reshape(c.horizon + 1, -1)
 
@@ -145,6 +153,8 @@ class StepInfo:
     def predicted_outputs(self) -> np.ndarray:
         """y(k+1) .. y(k+p), shape (p, ny)."""
         c, pr = self._controller, self._prediction
+        if self._stagewise is not None:
+            return self._stagewise.outputs
         flat = pr.S_x @ self.state_estimate + pr.S_u @ self.predicted_inputs.ravel() + pr.S_v @ self._preview.ravel()
         return flat.reshape(c.horizon, c.model.ny)
 
@@ -188,9 +198,14 @@ class MPCController:
         design (defaults 1: unit white noise on each MV channel, each disturbance integrator and
         each measured output, in scaled units).
     solver
-        ``"daqp"`` (default), ``"osqp"``, or a :class:`QPSolver`.
+        ``"auto"`` (default): the stage-wise active set (:mod:`offroad_mpc.mpc.stagewise`, O(p)
+        per iteration) when the design has its structure (one MV, no move blocking, hard input
+        bounds, no rate bounds, soft output bounds), else DAQP on the condensed QP.
+        ``"stagewise"`` insists on the former; ``"daqp"``, ``"osqp"`` or a :class:`QPSolver`
+        solve the condensed QP. A failed stage-wise solve is retried on the condensed QP.
     fast_path
-        Return the unconstrained (DMC) solution when it satisfies every constraint.
+        Condensed QP only: return the unconstrained (DMC) solution when it satisfies every
+        constraint.
     """
 
     def __init__(
@@ -204,7 +219,7 @@ class MPCController:
         estimator: str | KalmanGain = "kalman",
         output_disturbance: str | list[int] = "auto",
         noise: dict[str, float] | None = None,
-        solver: str | QPSolver = "daqp",
+        solver: str | QPSolver = "auto",
         fast_path: bool = True,
     ) -> None:
         if not isinstance(model, MPCModel):
@@ -227,7 +242,8 @@ class MPCController:
         self.weights = weights
         self.constraints = constraints
         self.fast_path = fast_path
-        self.solver: QPSolver = make_solver(solver) if isinstance(solver, str) else solver
+        structured = isinstance(solver, str) and solver in ("auto", "stagewise")
+        self.solver: QPSolver = make_solver("daqp" if structured else solver) if isinstance(solver, str) else solver
         nu, ny = model.nu, model.ny
         scale = scale_factors or {}
         self._mv_scale = per_step(scale.get("mv", 1.0), 1, nu, "scale_factors.mv")[0]
@@ -245,11 +261,48 @@ class MPCController:
         self._setup_estimation(estimator, output_disturbance, noise or {})
         self._check_structure()
         self._setup_constraints()
-        self._prediction = build_lti_prediction(
-            self.dist.A, self.dist.B_mv, self.dist.B_md, self.dist.C, self.dist.D_md, p
-        )
-        self._build_problem(self._prediction)
+        self._E, self._starts = blocking_matrix(p, self.blocks, nu)
+        self._nz = self._E.shape[1]
+        reason = unsupported_reason(nu, self.blocks, self._bounds, self._ecr) if structured else "a condensed solver was chosen"
+        if solver == "stagewise" and reason:
+            raise InputError(f"solver = 'stagewise' cannot handle this design: {reason}")
+        self.stagewise_unsupported = reason
+        self._stagewise: StagewiseQP | None = None
+        d = self.dist
+        self._set_models([d.A] * p, [d.B_mv] * p, [d.B_md] * p, [d.C] * p, [d.D_md] * p)
         self.reset()
+
+    def _set_models(self, A: list, B_u: list, B_v: list, C: list, D_v: list) -> None:
+        """Per-stage prediction models; the condensed QP is built now or when first needed."""
+        self._models = (A, B_u, B_v, C, D_v)
+        self._prediction_cache: Prediction | None = None
+        self._condensed_built = False
+        if self.stagewise_unsupported is None:
+            self._stagewise = StagewiseQP(A, B_u, B_v, C, D_v, (self._wy, self._wu, self._wdu), self._bounds, self._ecr,
+                                          self.weights.ecr)
+            if not self._stagewise.convex:
+                raise InputError(
+                    "the MPC Hessian is not positive definite: give the MVs a rate or input weight > 0, "
+                    "or weight outputs that every move affects"
+                )
+        else:
+            self._ensure_condensed()
+
+    @property
+    def _prediction(self) -> Prediction:
+        if self._prediction_cache is None:
+            self._prediction_cache = build_prediction(*self._models)
+        return self._prediction_cache
+
+    def _ensure_condensed(self) -> None:
+        if not self._condensed_built:
+            self._build_problem(self._prediction)
+            self._condensed_built = True
+
+    @property
+    def solver_name(self) -> str:
+        """The QP method in use: ``"stagewise"`` or the condensed solver's name."""
+        return "stagewise" if self._stagewise is not None else self.solver.name
 
     # ----------------------------------------------------------------------------- set-up
     def _setup_estimation(self, estimator: Any, output_disturbance: Any, noise: dict[str, float]) -> None:
@@ -324,9 +377,12 @@ class MPCController:
                 raise InputError(f"constraints.{name}_ecr must be >= 0")
             ecr[name] = value * scale
         self._ecr = ecr
+        self._bounds = {"u_min": self._u_min, "u_max": self._u_max, "du_min": self._du_min, "du_max": self._du_max,
+                        "y_min": self._y_min, "y_max": self._y_max}
         for low, high, name in ((self._u_min, self._u_max, "u"), (self._du_min, self._du_max, "du"), (self._y_min, self._y_max, "y")):
             if np.any(low > high):
                 raise InputError(f"constraints: {name}_min exceeds {name}_max")
+        self._soft = any(bool(np.any(ecr[k][np.isfinite(self._bounds[k])] > 0)) for k in ecr)
 
     def _build_problem(self, prediction: Prediction) -> None:
         """Hessian, linear-term maps, constraint rows and the DMC gain for a prediction."""
@@ -380,8 +436,7 @@ class MPCController:
         free_sign: list[float] = []
         up_index: list[int] = []
         labels: list[tuple[str, int, int]] = []
-        soft = any(np.any(self._ecr[k][np.isfinite(getattr(self, f"_{k}"))] > 0) for k in self._ecr)
-        self._soft = bool(soft)
+        soft = self._soft
         width = nz + (1 if soft else 0)
         lower = np.full(width, -np.inf)
         upper = np.full(width, np.inf)
@@ -494,6 +549,9 @@ class MPCController:
             self._x[: state.shape[0]] = state
         self._plan: np.ndarray | None = None
         self._last_unconstrained = True
+        # stage-wise warm starts (inputs, fixed set): the committed plan shifted, the last trial
+        self._warm: tuple[np.ndarray, np.ndarray] | None = None
+        self._trial: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def previous_input(self) -> np.ndarray:
@@ -555,6 +613,74 @@ class MPCController:
             x = self._x + self.estimator_gain.filter @ innovation
         references = per_step(reference, p, ny, "reference")
         targets = per_step(input_target, p, nu, "input_target")
+        stagewise: StagewiseResult | None = None
+        decision, result, unconstrained, after = None, None, False, ""
+        if self._stagewise is not None:
+            stagewise = self._solve_stagewise(x, preview, references, targets, commit)
+            if stagewise.success:
+                unconstrained = not stagewise.active
+                decision = np.concatenate([stagewise.inputs[:, 0], [stagewise.slack]]) if self._soft else stagewise.inputs[:, 0]
+            else:
+                after = f" (stagewise: {stagewise.status})"
+                stagewise = None
+                self._ensure_condensed()
+        if decision is None:
+            decision, result, unconstrained = self._solve_condensed(x, preview, references, targets)
+        fallback = decision is None
+        if fallback:
+            decision = self._fallback_plan()
+        move = decision[:nu].copy()
+        if fallback:
+            move = self._clip(move)
+        slack = float(decision[self._nz]) if self._soft else 0.0
+        if stagewise is not None:
+            status = "unconstrained" if unconstrained else stagewise.status
+            solver, iterations = "stagewise", stagewise.iterations
+        elif fallback:
+            status, solver, iterations = "fallback: " + (result.status if result else "no solution") + after, self.solver.name, 0
+        else:
+            status = ("unconstrained" if unconstrained else result.status) + after
+            solver = "dmc" if unconstrained else self.solver.name
+            iterations = 0 if result is None else result.iterations
+        info = StepInfo(
+            move=move,
+            status=status,
+            solver=solver,
+            iterations=iterations,
+            solve_time_s=time.perf_counter() - started,
+            slack=slack,
+            fallback=fallback,
+            unconstrained=unconstrained,
+            state_estimate=x,
+            _controller=self,
+            _decision=decision,
+            _preview=preview,
+            _reference=references,
+            _target=targets,
+            _previous_input=self._u_prev.copy(),
+            _prediction=None if stagewise is not None else self._prediction,
+            _result=result,
+            _stagewise=stagewise,
+        )
+        if commit:
+            self.commit(info)
+        return move, info
+
+    def _solve_stagewise(self, x: np.ndarray, preview: np.ndarray, references: np.ndarray, targets: np.ndarray,
+                         commit: bool) -> StagewiseResult:
+        """Warm start: the last trial at this instant, else the committed plan shifted one step."""
+        start = self._trial if self._trial is not None else self._warm
+        if start is None:
+            start = (np.full(self.horizon, self._u_prev[0]), np.zeros(self.horizon, dtype=np.int64))
+        result = self._stagewise.solve(x, self._u_prev, preview, references, targets, *start)
+        if result.success:
+            self._trial = None if commit else (result.inputs[:, 0], result.fixed)
+        return result
+
+    def _solve_condensed(self, x: np.ndarray, preview: np.ndarray, references: np.ndarray,
+                         targets: np.ndarray) -> tuple[np.ndarray | None, QPResult | None, bool]:
+        """The condensed QP: DMC closed form when it is feasible, else the QP solver."""
+        model = self.model
         # --- linear term
         f = self._F_x @ x + self._F_up @ self._u_prev
         if model.nv:
@@ -576,9 +702,6 @@ class MPCController:
             b[self._up_rows] += self._up_sides * self._u_prev[self._row_up_index[self._up_rows]]
         # --- unconstrained (DMC) solution first
         nz = self._nz
-        decision = None
-        unconstrained = False
-        result: QPResult | None = None
         # the DMC check costs two matrix-vector products; after a constrained step the next one is
         # almost always constrained too, so the check is skipped then (the QP gives the same answer)
         if self.fast_path and self._last_unconstrained:
@@ -587,41 +710,11 @@ class MPCController:
             if feasible and len(b):
                 feasible = bool(np.all(self._A_rows[:, :nz] @ z_free <= b + 1e-9 * (1 + np.abs(b))))
             if feasible:
-                decision = np.concatenate([z_free, [0.0]]) if self._soft else z_free
-                unconstrained = True
-        if decision is None:
-            result = self.solver.solve(2.0 * np.concatenate([f, [0.0]]) if self._soft else 2.0 * f, b, self._shift)
-            if result.success and np.all(np.isfinite(result.z)):
-                decision = result.z
-        fallback = decision is None
-        if fallback:
-            decision = self._fallback_plan()
-        move = decision[:nu].copy()
-        if fallback:
-            move = self._clip(move)
-        slack = float(decision[nz]) if self._soft else 0.0
-        info = StepInfo(
-            move=move,
-            status="fallback: " + (result.status if result else "no solution") if fallback else ("unconstrained" if unconstrained else result.status),
-            solver="dmc" if unconstrained else self.solver.name,
-            iterations=0 if result is None else result.iterations,
-            solve_time_s=time.perf_counter() - started,
-            slack=slack,
-            fallback=fallback,
-            unconstrained=unconstrained,
-            state_estimate=x,
-            _controller=self,
-            _decision=decision,
-            _preview=preview,
-            _reference=references,
-            _target=targets,
-            _previous_input=self._u_prev.copy(),
-            _prediction=self._prediction,
-            _result=result,
-        )
-        if commit:
-            self.commit(info)
-        return move, info
+                return (np.concatenate([z_free, [0.0]]) if self._soft else z_free), None, True
+        result = self.solver.solve(2.0 * np.concatenate([f, [0.0]]) if self._soft else 2.0 * f, b, self._shift)
+        if result.success and np.all(np.isfinite(result.z)):
+            return result.z, result, False
+        return None, result, False
 
     def commit(self, info: StepInfo) -> None:
         """Apply a (trial) step: advance the estimator to x(k+1|k) with its move and preview.
@@ -636,6 +729,11 @@ class MPCController:
         )
         self._u_prev = move.copy()
         self._plan = info._decision
+        self._trial = None
+        solved = info._stagewise
+        self._warm = None if solved is None else (
+            np.concatenate([solved.inputs[1:, 0], solved.inputs[-1:, 0]]), np.concatenate([solved.fixed[1:], [0]])
+        )
         result = info._result
         self._last_unconstrained = info.unconstrained or info.fallback or (
             result is not None and len(result.active_rows) == 0 and len(result.active_bounds) == 0
@@ -699,5 +797,4 @@ class MPCController:
             Ci = d.C.copy()
             Ci[:, :n] = C[i]
             Cs.append(Ci)
-        self._prediction = build_prediction(As, Bus, Bvs, Cs, list(D_v))
-        self._build_problem(self._prediction)
+        self._set_models(As, Bus, Bvs, Cs, list(D_v))

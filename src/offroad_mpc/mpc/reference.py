@@ -9,6 +9,7 @@ Requires ``cvxpy`` (install the ``test`` extra).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -107,17 +108,21 @@ def solve_reference(
     import cvxpy as cp
 
     if solver == "CLARABEL" and not options:
-        # as tight as Clarabel converges on the problem: 1e-12, else 1e-10, else 1e-8 (the status
-        # then says which)
+        # as tight as Clarabel converges on the problem: 1e-12, else 1e-10, else 1e-8 (an
+        # "optimal_inaccurate" at one tolerance moves on to the next)
         for tolerance in (1e-12, 1e-10, 1e-8):
             try:
-                problem.solve(solver=solver, tol_gap_abs=tolerance, tol_gap_rel=tolerance, tol_feas=tolerance,
-                              tol_ktratio=min(1e-6, tolerance * 1e4), max_iter=500)
-                break
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)
+                    problem.solve(solver=solver, tol_gap_abs=tolerance, tol_gap_rel=tolerance, tol_feas=tolerance,
+                                  tol_ktratio=min(1e-6, tolerance * 1e4), max_iter=500)
             except cp.error.SolverError:
                 continue
+            if problem.status != "optimal_inaccurate":
+                break
         else:
-            return np.full((controller.horizon, controller.model.nu), np.nan), 0.0, "solver_error"
+            if problem.status != "optimal_inaccurate":
+                return np.full((controller.horizon, controller.model.nu), np.nan), 0.0, "solver_error"
     else:
         problem.solve(solver=solver, **options)
     slack = 0.0 if variables["slack"] is None or variables["slack"].value is None else float(variables["slack"].value)

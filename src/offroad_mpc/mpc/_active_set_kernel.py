@@ -1,0 +1,482 @@
+"""Primal active-set QP on the stage-wise (banded) MPC problem, one input per stage (numba).
+
+Problem, for stages i = 0 .. p-1 with state x_i (n) and input u_i (scalar)::
+
+    minimise   sum_i [ 1/2 x_i' Q_i x_i + q_i' x_i + 1/2 R_i u_i^2 + r_i u_i + u_i S_i' x_i ]
+               + 1/2 x_p' Q_p x_p + q_p' x_p + 1/2 rho eps^2
+    subject to x_{i+1} = A_i x_i + B_i u_i + c_i,   x_0 given,
+               lo_i <= u_i <= hi_i,
+               g_l = a_l' x_{j_l} + h_l + e_l eps >= 0   (soft output rows, e_l > 0),   eps >= 0.
+
+The working set holds inputs fixed at a bound, output rows held at equality and eps = 0. The
+equality-constrained problem of a working set is solved by one Riccati factorisation with the
+fixed inputs removed (O(p)) and, for the k output rows in it, a k x k Schur complement built from
+k sensitivity sweeps (each O(p)): the rows are few (one soft-constraint slack ties them together),
+the fixed inputs many, and a fixed input costs nothing. Every iterate is feasible: the start is
+the shifted previous plan with eps large enough, which a soft-constrained problem always allows.
+
+Multipliers of fixed inputs come from the value-function gradient P_{i+1} x_{i+1} + s_{i+1} (the
+costate), so the optimality check is O(p) as well. Iterations add one blocking constraint or drop
+the most negative multiplier (Nocedal & Wright, Algorithm 16.3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+SOLVED = 0
+ITERATION_LIMIT = 1
+NUMERICAL_FAILURE = 2
+TOO_MANY_ROWS = 3
+MAX_ROWS = 48
+
+
+@njit(cache=True)
+def _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
+    """Riccati sweep for stages top-1 .. 0 (P[p] = Q[p] on entry). False if not convex."""
+    n = B.shape[1]
+    PA = np.empty((n, n))
+    PB = np.empty(n)
+    for i in range(top - 1, -1, -1):
+        for a in range(n):
+            acc = 0.0
+            for b in range(n):
+                acc += P[i + 1, a, b] * B[i, b]
+            PB[a] = acc
+            for c in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += P[i + 1, a, b] * A[i, b, c]
+                PA[a, c] = acc
+        huu = R[i]
+        for a in range(n):
+            huu += B[i, a] * PB[a]
+        for c in range(n):
+            acc = S[i, c]
+            for a in range(n):
+                acc += B[i, a] * PA[a, c]
+            Qux[i, c] = acc
+        for a in range(n):
+            for c in range(a, n):
+                acc = Q[i, a, c]
+                for b in range(n):
+                    acc += A[i, b, a] * PA[b, c]
+                if fixed[i] == 0:
+                    acc -= Qux[i, a] * Qux[i, c] / huu
+                P[i, a, c] = acc
+                P[i, c, a] = acc
+        Huu[i] = huu
+        if fixed[i] == 0 and not huu > 0.0:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, stop, s, kff, x, u):
+    """Backward linear sweep over all stages, forward simulation to stage ``stop``.
+
+    ``q`` holds the linear state terms (p+1, n), ``r`` the input terms, ``c`` the dynamics offsets,
+    ``ufix`` the values of fixed inputs. Writes s (costate offsets), kff, x[0..stop], u[0..stop-1].
+    """
+    p, n = B.shape
+    w = np.empty(n)
+    for a in range(n):
+        s[p, a] = q[p, a]
+    for i in range(p - 1, -1, -1):
+        for a in range(n):
+            acc = s[i + 1, a]
+            for b in range(n):
+                acc += P[i + 1, a, b] * c[i, b]
+            w[a] = acc
+        if fixed[i] == 0:
+            hu = r[i]
+            for a in range(n):
+                hu += B[i, a] * w[a]
+            k = -hu / Huu[i]
+            kff[i] = k
+            for a in range(n):
+                acc = q[i, a] + Qux[i, a] * k
+                for b in range(n):
+                    acc += A[i, b, a] * w[b]
+                s[i, a] = acc
+        else:
+            uf = ufix[i]
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += P[i + 1, a, b] * B[i, b]
+                w[a] += acc * uf
+            for a in range(n):
+                acc = q[i, a] + S[i, a] * uf
+                for b in range(n):
+                    acc += A[i, b, a] * w[b]
+                s[i, a] = acc
+            kff[i] = 0.0
+    _forward(A, B, Qux, Huu, fixed, ufix, c, x0, stop, kff, x, u)
+
+
+@njit(cache=True)
+def _forward(A, B, Qux, Huu, fixed, ufix, c, x0, stop, kff, x, u):
+    n = B.shape[1]
+    for a in range(n):
+        x[0, a] = x0[a]
+    for i in range(stop):
+        if fixed[i] == 0:
+            acc = kff[i]
+            for a in range(n):
+                acc -= Qux[i, a] * x[i, a] / Huu[i]
+            u[i] = acc
+        else:
+            u[i] = ufix[i]
+        for a in range(n):
+            acc = c[i, a] + B[i, a] * u[i]
+            for b in range(n):
+                acc += A[i, a, b] * x[i, b]
+            x[i + 1, a] = acc
+
+
+@njit(cache=True)
+def _response(A, B, P, Qux, Huu, fixed, stage, a_row, stop, s, kff, x):
+    """States of the reduced LQ problem driven only by a linear term -a_row on x_stage (x_0 = 0)."""
+    p, n = B.shape
+    w = np.empty(n)
+    for a in range(n):
+        s[stage, a] = -a_row[a]
+    for i in range(stage - 1, -1, -1):
+        for a in range(n):
+            w[a] = s[i + 1, a]
+        if fixed[i] == 0:
+            hu = 0.0
+            for a in range(n):
+                hu += B[i, a] * w[a]
+            k = -hu / Huu[i]
+            kff[i] = k
+            for a in range(n):
+                acc = Qux[i, a] * k
+                for b in range(n):
+                    acc += A[i, b, a] * w[b]
+                s[i, a] = acc
+        else:
+            kff[i] = 0.0
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += A[i, b, a] * w[b]
+                s[i, a] = acc
+    for a in range(n):
+        x[0, a] = 0.0
+    for i in range(stop):
+        ui = 0.0
+        if fixed[i] == 0:
+            ui = kff[i] if i < stage else 0.0
+            for a in range(n):
+                ui -= Qux[i, a] * x[i, a] / Huu[i]
+        for a in range(n):
+            acc = B[i, a] * ui
+            for b in range(n):
+                acc += A[i, a, b] * x[i, b]
+            x[i + 1, a] = acc
+
+
+@njit(cache=True)
+def _cholesky_solve(M, rhs, k):
+    """Solve M y = rhs for the leading k x k block of a symmetric positive definite M."""
+    L = np.zeros((k, k))
+    for j in range(k):
+        acc = M[j, j]
+        for t in range(j):
+            acc -= L[j, t] * L[j, t]
+        if not acc > 0.0:
+            return np.zeros(0)
+        L[j, j] = np.sqrt(acc)
+        for i in range(j + 1, k):
+            acc = M[i, j]
+            for t in range(j):
+                acc -= L[i, t] * L[j, t]
+            L[i, j] = acc / L[j, j]
+    y = np.empty(k)
+    for i in range(k):
+        acc = rhs[i]
+        for t in range(i):
+            acc -= L[i, t] * y[t]
+        y[i] = acc / L[i, i]
+    for i in range(k - 1, -1, -1):
+        acc = y[i]
+        for t in range(i + 1, k):
+            acc -= L[t, i] * y[t]
+        y[i] = acc / L[i, i]
+    return y
+
+
+@njit(cache=True)
+def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0,
+          u_start, fixed_start, iteration_limit, dual_tolerance):
+    """Solve the QP from the feasible start ``u_start`` with the working set ``fixed_start``.
+
+    Returns (u, x, eps, fixed, rows_in_working_set, multipliers_of_rows, status, iterations).
+    ``fixed`` is +1 (at hi), -1 (at lo) or 0 per stage; ``rho`` is the Hessian entry of eps.
+    """
+    p, n = B.shape
+    m = row_stage.shape[0]
+    fixed = fixed_start.copy()
+    u = np.empty(p)
+    ufix = np.zeros(p)
+    for i in range(p):
+        value = min(max(u_start[i], lo[i]), hi[i])
+        if fixed[i] > 0:
+            value = hi[i]
+        elif fixed[i] < 0:
+            value = lo[i]
+        elif value == hi[i]:
+            fixed[i] = 1
+        elif value == lo[i]:
+            fixed[i] = -1
+        u[i] = value
+        ufix[i] = value
+    # --- feasible start: simulate, then the smallest eps that satisfies every row
+    x = np.empty((p + 1, n))
+    for a in range(n):
+        x[0, a] = x0[a]
+    for i in range(p):
+        for a in range(n):
+            acc = c[i, a] + B[i, a] * u[i]
+            for b in range(n):
+                acc += A[i, a, b] * x[i, b]
+            x[i + 1, a] = acc
+    g = np.empty(m)
+    eps = 0.0
+    worst = -1
+    for l in range(m):
+        acc = row_h[l]
+        for a in range(n):
+            acc += row_coef[l, a] * x[row_stage[l], a]
+        g[l] = acc
+        need = -acc / row_ecr[l]
+        if need > eps:
+            eps = need
+            worst = l
+    for l in range(m):
+        g[l] += row_ecr[l] * eps
+    rows = np.empty(MAX_ROWS, dtype=np.int64)
+    in_rows = np.zeros(m, dtype=np.bool_)
+    k_rows = 0
+    eps_fixed = True
+    if worst >= 0:
+        rows[0] = worst
+        in_rows[worst] = True
+        k_rows = 1
+        eps_fixed = False
+        g[worst] = 0.0
+    # --- work arrays
+    P = np.empty((p + 1, n, n))
+    for a in range(n):
+        for b in range(n):
+            P[p, a, b] = Q[p, a, b]
+    Qux = np.empty((p, n))
+    Huu = np.empty(p)
+    s = np.empty((p + 1, n))
+    kff = np.empty(p)
+    xs = np.empty((p + 1, n))
+    us = np.empty(p)
+    qc = q.copy()
+    responses = np.empty((MAX_ROWS, p + 1, n))
+    s_work = np.empty((p + 1, n))
+    k_work = np.empty(p)
+    M = np.empty((MAX_ROWS, MAX_ROWS))
+    rhs = np.empty(MAX_ROWS)
+    mu = np.zeros(MAX_ROWS)
+    dx = np.empty((p + 1, n))
+    du = np.empty(p)
+    dg = np.empty(m)
+    top = p
+    status = ITERATION_LIMIT
+    iterations = 0
+    for iterations in range(1, iteration_limit + 1):
+        if top > 0:
+            if not _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
+                status = NUMERICAL_FAILURE
+                break
+        top = 0
+        # --- equality-constrained solution of the working set
+        for i in range(p):
+            ufix[i] = hi[i] if fixed[i] > 0 else (lo[i] if fixed[i] < 0 else 0.0)
+        for i in range(p + 1):
+            for a in range(n):
+                qc[i, a] = q[i, a]
+        eps_new = 0.0
+        if k_rows > 0:
+            last = 0
+            for t in range(k_rows):
+                last = max(last, row_stage[rows[t]])
+            _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, last, s, kff, xs, us)
+            for t in range(k_rows):
+                l = rows[t]
+                _response(A, B, P, Qux, Huu, fixed, row_stage[l], row_coef[l], last, s_work, k_work, responses[t])
+            # M mu = -g0 with M_tv = a_t' x^v_{j_t} + e_t e_v / rho (eps free): x^v is the
+            # response to mu_v = 1, so M = A_W H^-1 A_W' + e e' / rho is positive definite
+            for t in range(k_rows):
+                l = rows[t]
+                acc = row_h[l]
+                for a in range(n):
+                    acc += row_coef[l, a] * xs[row_stage[l], a]
+                rhs[t] = -acc
+                for v in range(k_rows):
+                    acc = 0.0
+                    for a in range(n):
+                        acc += row_coef[l, a] * responses[v, row_stage[l], a]
+                    if not eps_fixed:
+                        acc += row_ecr[l] * row_ecr[rows[v]] / rho
+                    M[t, v] = acc
+            for t in range(k_rows):
+                for v in range(t):
+                    average = 0.5 * (M[t, v] + M[v, t])
+                    M[t, v] = average
+                    M[v, t] = average
+            solution = _cholesky_solve(M, rhs, k_rows)
+            if solution.shape[0] == 0:
+                status = NUMERICAL_FAILURE
+                break
+            for t in range(k_rows):
+                mu[t] = solution[t]
+                l = rows[t]
+                for a in range(n):
+                    qc[row_stage[l], a] -= mu[t] * row_coef[l, a]
+                if not eps_fixed:
+                    eps_new += mu[t] * row_ecr[l] / rho
+        _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, qc, r, x0, p, s, kff, xs, us)
+        # --- step towards it, as far as the constraints outside the working set allow
+        scale = 1.0
+        for i in range(p):
+            du[i] = us[i] - u[i]
+            scale = max(scale, abs(us[i]))
+        for i in range(p + 1):
+            for a in range(n):
+                dx[i, a] = xs[i, a] - x[i, a]
+        deps = eps_new - eps
+        alpha = 1.0
+        block_kind = 0  # 1 input, 2 row, 3 eps
+        block_index = -1
+        tiny = 1e-13 * scale
+        for i in range(p):
+            if fixed[i] != 0:
+                continue
+            if du[i] > tiny:
+                step = (hi[i] - u[i]) / du[i]
+                if step < alpha:
+                    alpha = max(step, 0.0)
+                    block_kind = 1
+                    block_index = i
+            elif du[i] < -tiny:
+                step = (lo[i] - u[i]) / du[i]
+                if step < alpha:
+                    alpha = max(step, 0.0)
+                    block_kind = 1
+                    block_index = i
+        for l in range(m):
+            acc = row_ecr[l] * deps
+            for a in range(n):
+                acc += row_coef[l, a] * dx[row_stage[l], a]
+            dg[l] = acc
+            if in_rows[l]:
+                continue
+            if acc < -1e-13 * (1.0 + abs(g[l])):
+                step = max(g[l], 0.0) / (-acc)
+                if step < alpha:
+                    alpha = step
+                    block_kind = 2
+                    block_index = l
+        if not eps_fixed and deps < 0.0:
+            step = eps / (-deps)
+            if step < alpha:
+                alpha = step
+                block_kind = 3
+        for i in range(p):
+            u[i] += alpha * du[i]
+        for i in range(p + 1):
+            for a in range(n):
+                x[i, a] += alpha * dx[i, a]
+        eps += alpha * deps
+        for l in range(m):
+            g[l] += alpha * dg[l]
+        if block_kind == 1:
+            fixed[block_index] = 1 if du[block_index] > 0 else -1
+            u[block_index] = hi[block_index] if fixed[block_index] > 0 else lo[block_index]
+            top = block_index + 1
+            continue
+        if block_kind == 2:
+            if k_rows == MAX_ROWS:
+                status = TOO_MANY_ROWS
+                break
+            rows[k_rows] = block_index
+            in_rows[block_index] = True
+            k_rows += 1
+            g[block_index] = 0.0
+            continue
+        if block_kind == 3:
+            eps = 0.0
+            eps_fixed = True
+            continue
+        # --- at the working set's optimum: check the multipliers
+        for i in range(p):
+            u[i] = us[i]
+        eps = eps_new
+        # each kind of multiplier is judged against its own scale: the row multipliers carry
+        # rho * eps (~1e6), the input-bound ones the cost gradient
+        largest_rows = 1.0
+        for t in range(k_rows):
+            largest_rows = max(largest_rows, abs(mu[t]))
+        largest = 1.0
+        most_negative = 0.0
+        drop_kind = 0
+        drop_index = -1
+        gradient = np.empty(p)
+        for i in range(p):
+            if fixed[i] == 0:
+                continue
+            acc = R[i] * us[i] + r[i]
+            for a in range(n):
+                acc += S[i, a] * xs[i, a]
+                w = s[i + 1, a]
+                for b in range(n):
+                    w += P[i + 1, a, b] * xs[i + 1, b]
+                acc += B[i, a] * w
+            gradient[i] = acc
+            largest = max(largest, abs(acc))
+        # the most negative multiplier, relative to its scale
+        for i in range(p):
+            if fixed[i] == 0:
+                continue
+            multiplier = (gradient[i] if fixed[i] < 0 else -gradient[i]) / largest
+            if multiplier < most_negative - dual_tolerance:
+                most_negative = multiplier
+                drop_kind = 1
+                drop_index = i
+        for t in range(k_rows):
+            if mu[t] / largest_rows < most_negative - dual_tolerance:
+                most_negative = mu[t] / largest_rows
+                drop_kind = 2
+                drop_index = t
+        if eps_fixed:
+            multiplier = 0.0
+            for t in range(k_rows):
+                multiplier -= mu[t] * row_ecr[rows[t]]
+            if multiplier / largest_rows < most_negative - dual_tolerance:
+                most_negative = multiplier / largest_rows
+                drop_kind = 3
+        if drop_kind == 0:
+            status = SOLVED
+            break
+        if drop_kind == 1:
+            fixed[drop_index] = 0
+            top = drop_index + 1
+        elif drop_kind == 2:
+            in_rows[rows[drop_index]] = False
+            for t in range(drop_index, k_rows - 1):
+                rows[t] = rows[t + 1]
+            k_rows -= 1
+        else:
+            eps_fixed = False
+    out_rows = rows[:k_rows].copy()
+    out_mu = mu[:k_rows].copy()
+    return u, x, eps, fixed, out_rows, out_mu, status, iterations

@@ -1,0 +1,196 @@
+"""The stage-wise active-set solver against an independent CVXPY formulation and the condensed QP."""
+
+import numpy as np
+import pytest
+
+from offroad_mpc.errors import InputError
+from offroad_mpc.lti import StateSpace
+from offroad_mpc.mpc import Constraints, MPCController, MPCModel, Weights
+from offroad_mpc.mpc import _active_set_kernel as kernel
+from offroad_mpc.mpc.reference import solve_reference
+
+
+def single_mv_problem(seed: int, solver: str = "auto", horizon: int = 15):
+    """A random one-MV plant with every constraint kind the stage-wise solver takes.
+
+    Per-step input bounds, soft lower and upper output bounds with different ECR per output and
+    step, per-step output weights, input weights with targets, rate weights (odd seeds), a
+    previewed measured disturbance and, for even seeds, an unmeasured disturbance estimated by the
+    Kalman filter (its integrator enters the prediction as an offset). The slack stays moderate
+    (stable plants, ECR >= 0.5, ECR weight <= 1e4): with slacks of ~30 and weights of 1e5,
+    Clarabel at its tightest tolerance leaves the soft bounds violated by 1e-10 .. 3e-8, which the
+    row multiplier turns into a cheaper, different plan (found with unstable plants; this solver
+    and DAQP then agree to 1e-13 on the feasible optimum). The thesis problem at 1e5 is checked in
+    benchmarks/mpc_step.py.
+    """
+    rng = np.random.default_rng(seed)
+    n, ny, p = 3, 2, horizon
+    A = rng.normal(size=(n, n))
+    A *= rng.uniform(0.8, 0.98) / max(abs(np.linalg.eigvals(A)))
+    unmeasured = seed % 2 == 0
+    B = rng.normal(size=(n, 3 if unmeasured else 2))
+    C = rng.normal(size=(ny, n))
+    D = np.zeros((ny, B.shape[1]))
+    D[:, 1] = rng.normal(size=ny) * 0.3
+    model = MPCModel.create(StateSpace(A, B, C, D, dt=0.1), measured_disturbances=[1],
+                            unmeasured_disturbances=[2] if unmeasured else [])
+    u_max = rng.uniform(0.3, 1.0, size=(p, 1))
+    u_min = -rng.uniform(0.3, 1.0, size=(p, 1))
+    y_min = np.where(rng.uniform(size=(p, ny)) < 0.7, -rng.uniform(0.2, 0.8, size=(p, ny)), -np.inf)
+    y_max = np.where(rng.uniform(size=(p, ny)) < 0.7, rng.uniform(0.2, 0.8, size=(p, ny)), np.inf)
+    constraints = Constraints(u_min=u_min, u_max=u_max, y_min=y_min, y_max=y_max,
+                              y_min_ecr=rng.uniform(0.5, 2.0, size=(p, ny)), y_max_ecr=[1.0, 0.5])
+    weights = Weights(outputs=rng.uniform(0.2, 2.0, size=(p, ny)), inputs=rng.uniform(0.05, 0.5),
+                      input_rates=rng.uniform(0.05, 0.5) if seed % 2 else 0.0, ecr=10.0 ** rng.uniform(2, 4))
+    controller = MPCController(model, p, p, weights, constraints, estimator="kalman" if unmeasured else "none",
+                               solver=solver)
+    state = rng.normal(size=n) * 1.5
+    reference = rng.normal(size=(p, ny))
+    preview = rng.normal(size=(p + 1, 1))
+    target = rng.normal(size=(p, 1)) * 0.3
+    previous = rng.uniform(-0.3, 0.3, size=1)
+    return controller, state, reference, preview, target, previous
+
+
+def first_step(controller, state, reference, preview, target, previous):
+    controller.reset(previous_input=previous)
+    if controller.estimator_gain is None:
+        return controller.step(state=state, reference=reference, measured_disturbance=preview, input_target=target)
+    return controller.step(measured_outputs=controller.model.C @ state, reference=reference, measured_disturbance=preview,
+                           input_target=target)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_stagewise_solution_equals_an_independent_cvxpy_clarabel_solve(seed):
+    problem = single_mv_problem(seed)
+    controller, state, reference, preview, target, previous = problem
+    assert controller.solver_name == "stagewise"
+    move, info = first_step(*problem)
+    assert info.solver == "stagewise" and not info.fallback
+    expected, slack, status = solve_reference(controller, info.state_estimate, previous, preview, reference, target)
+    assert status == "optimal"
+    # feasible: the returned trajectories respect every bound (outputs relaxed by the slack)
+    y = info.predicted_outputs
+    assert np.all(info.predicted_inputs <= controller._u_max + 1e-12)
+    assert np.all(info.predicted_inputs >= controller._u_min - 1e-12)
+    ecr = controller._ecr
+    assert np.all(y >= controller._y_min - info.slack * ecr["y_min"] - 1e-9)
+    assert np.all(y <= controller._y_max + info.slack * ecr["y_max"] + 1e-9)
+    # optimal: the applied move and the slack agree with CVXPY + Clarabel (1e-12) to 1e-6, and the
+    # cost is not above the reference's. Late moves of the plan can differ by up to ~1e-4 where the
+    # cost is flat in them: Clarabel's relative gap of 1e-12 on a cost of 3e4 leaves them loose.
+    np.testing.assert_allclose(move, expected[0], atol=1e-6)
+    assert info.slack == pytest.approx(slack, abs=1e-6)
+    assert cost_of(controller, info, info.predicted_inputs, info.slack) == pytest.approx(info.cost, rel=1e-12)
+    reference_cost = cost_of(controller, info, expected, slack)
+    assert info.cost <= reference_cost * (1 + 1e-11) + 1e-12
+    # and the whole plan equals DAQP's on the condensed QP (built from the prediction matrices of
+    # (2-12), checked against CVXPY in test_mpc.py)
+    condensed = MPCController(controller.model, controller.horizon, controller.horizon, controller.weights,
+                              controller.constraints, estimator=controller.estimator_gain or "none", solver="daqp")
+    condensed.reset(previous_input=previous)
+    _, other = condensed.step(state=info.state_estimate, reference=reference, measured_disturbance=preview,
+                              input_target=target)
+    np.testing.assert_allclose(info.predicted_inputs, other.predicted_inputs, atol=1e-8)
+
+
+def cost_of(controller, info, inputs, slack):
+    """J (2-17) of a plan, simulated with the controller's model from the same estimate."""
+    d = controller.dist
+    x = info.state_estimate.copy()
+    preview, reference, target = info._preview, info._reference, info._target
+    previous = info._previous_input
+    total = controller.weights.ecr * slack**2
+    for i in range(controller.horizon):
+        x = d.A @ x + d.B_mv @ inputs[i] + d.B_md @ preview[i]
+        y = d.C @ x + d.D_md @ preview[i + 1]
+        total += np.sum((controller._wy[i] * (y - reference[i])) ** 2)
+        total += np.sum((controller._wu[i] * (inputs[i] - target[i])) ** 2)
+        total += np.sum((controller._wdu[i] * (inputs[i] - previous)) ** 2)
+        previous = inputs[i]
+    return float(total)
+
+
+def test_the_random_problems_activate_bounds_and_slack():
+    bounds = rows = slack = 0
+    for seed in range(30):
+        _, info = first_step(*single_mv_problem(seed))
+        kinds = [kind for kind, _, _ in info.active_constraints]
+        bounds += "u_bound" in kinds
+        rows += any(kind in ("y_min", "y_max") for kind in kinds)
+        slack += info.slack > 1e-9
+    assert bounds >= 20 and rows >= 20 and slack >= 20
+
+
+@pytest.mark.parametrize("seed", [1, 2, 7])
+def test_warm_started_closed_loop_equals_the_condensed_dual_active_set(seed):
+    # 40 receding-horizon steps, each with a trial solve first (as the preview iteration does):
+    # every move equals the condensed QP solved by DAQP
+    runs = []
+    for solver in ("stagewise", "daqp"):
+        controller, state, reference, preview, target, previous = single_mv_problem(seed, solver, horizon=30)
+        plant = controller.model.system
+        rng = np.random.default_rng(seed + 100)
+        controller.reset(previous_input=previous)
+        x = state.copy()
+        moves = []
+        for k in range(40):
+            disturbance = np.array([preview[0, 0], 0.2 * np.sin(0.3 * k)]) if plant.B.shape[1] == 3 else preview[0]
+            kwargs = dict(reference=np.roll(reference, -k, axis=0), measured_disturbance=np.roll(preview, -k, axis=0),
+                          input_target=target)
+            if controller.estimator_gain is None:
+                kwargs["state"] = x
+            else:
+                kwargs["measured_outputs"] = plant.C @ x
+            controller.step(commit=False, **{**kwargs, "reference": kwargs["reference"] * 1.5})
+            u, info = controller.step(**kwargs)
+            assert not info.fallback
+            moves.append(u[0])
+            x = plant.A @ x + plant.B @ np.concatenate([u, np.atleast_1d(disturbance)]) + rng.normal(size=3) * 0.05
+        runs.append(np.array(moves))
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-7)
+
+
+def test_time_varying_models_equal_the_condensed_qp():
+    rng = np.random.default_rng(5)
+    moves = []
+    for solver in ("stagewise", "daqp"):
+        controller, state, reference, preview, target, previous = single_mv_problem(3, solver)
+        model, p = controller.model, controller.horizon
+        rng = np.random.default_rng(5)
+        A = [model.A * rng.uniform(0.9, 1.05) for _ in range(p)]
+        B_u = [model.B_u * rng.uniform(0.5, 1.5) for _ in range(p)]
+        B_v = [model.B_v for _ in range(p)]
+        controller.set_prediction_models(A, B_u, B_v)
+        _, info = first_step(controller, state, reference, preview, target, previous)
+        moves.append(info.predicted_inputs)
+    np.testing.assert_allclose(moves[0], moves[1], atol=1e-7)
+
+
+def test_unsupported_designs_name_the_reason():
+    model = MPCModel.create(StateSpace([[0.9]], [[1.0]], [[1.0]], [[0.0]], dt=1.0))
+    with pytest.raises(InputError, match="move blocking"):
+        MPCController(model, 9, 3, estimator="none", solver="stagewise")
+    with pytest.raises(InputError, match="hard output bounds"):
+        MPCController(model, 9, 9, constraints=Constraints(y_max=1.0, y_max_ecr=0.0), estimator="none", solver="stagewise")
+    with pytest.raises(InputError, match="rate bounds"):
+        MPCController(model, 9, 9, constraints=Constraints(du_max=1.0), estimator="none", solver="stagewise")
+    # "auto" takes the condensed QP for them and says why
+    controller = MPCController(model, 9, 3, estimator="none")
+    assert controller.solver_name == "daqp" and controller.stagewise_unsupported == "move blocking"
+
+
+def test_a_failed_stagewise_solve_is_retried_on_the_condensed_qp(monkeypatch):
+    problem = single_mv_problem(4)
+    _, expected = first_step(*problem)
+    original = kernel.solve
+
+    def one_iteration(*args):
+        args = list(args)
+        args[-2] = 1  # iteration limit
+        return original(*args)
+
+    monkeypatch.setattr(kernel, "solve", one_iteration)
+    _, info = first_step(*problem)
+    assert info.solver == "daqp" and "stagewise: iteration limit" in info.status and not info.fallback
+    np.testing.assert_allclose(info.predicted_inputs, expected.predicted_inputs, atol=1e-6)
