@@ -1,6 +1,6 @@
 """Sweep throughput: 1 vs 2 workers on a 60-run study, time per run per controller, and the
 extrapolated wall time of the default study (48 x 14 one-degree grid, PID-V, MPC-V at 6 horizons,
-economic MPC at 6 horizons).
+the economic MPC at its own horizon).
 
     python benchmarks/sweep.py [--json FILE]
 """
@@ -38,39 +38,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path)
     arguments = parser.parse_args()
-    # 5 x 4 cases x (PID-V, economic MPC, MPC-V at 4 s) = 60 runs, about 30 s on one worker: large
+    # 5 x 4 cases x (PID-V, economic MPC, MPC-V at 4 s) = 60 runs, about 20 s on one worker: large
     # enough that the pool's start-up does not hide the speed-up
     spec = StudySpec(downhill=AngleRange(start=-47, stop=0, step=11.75), uphill=AngleRange(start=0, stop=13, step=4.3333),
                      schemes=["pid_voltage", "economic_mpc", "mpc_voltage"], horizons_s=[4.0])
     one, rows = timed_sweep(spec, 1)
     two, _ = timed_sweep(spec, 2)
-    per_run = {}
+    per_run: dict[str, list[float]] = {}
     for row in rows:
         label = row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
         per_run.setdefault(label, []).append(row["elapsed_s"])
-    # MPC-V and the economic MPC at every horizon, on one ditch (-47/13)
-    single = StudySpec(downhill=AngleRange(start=-47, stop=-47), uphill=AngleRange(start=13, stop=13),
-                       schemes=["mpc_voltage", "economic_mpc"], horizons_s=list(HORIZONS))
-    _, horizon_rows = timed_sweep(single, 2)
+    # MPC-V at every horizon on 2 x 2 ditches (steep and gentle sides: stalls and crossings), one worker
+    sample = StudySpec(downhill=AngleRange(start=-47, stop=-12, step=35), uphill=AngleRange(start=4, stop=13, step=9),
+                       schemes=["mpc_voltage"], horizons_s=list(HORIZONS))
+    _, horizon_rows = timed_sweep(sample, 1)
     for row in horizon_rows:
-        per_run.setdefault(f"{row['scheme']} {row['horizon_s']:g} s", []).append(row["elapsed_s"])
+        if row["horizon_s"] != 4.0:
+            per_run.setdefault(f"mpc_voltage {row['horizon_s']:g} s", []).append(row["elapsed_s"])
+    means = {label: statistics.fmean(times) for label, times in per_run.items()}
     medians = {label: statistics.median(times) for label, times in per_run.items()}
     cases = 48 * 14
-    serial = cases * (medians["pid_voltage"] + sum(medians[f"mpc_voltage {h:g} s"] for h in HORIZONS)
-                      + sum(medians.get(f"economic_mpc {h:g} s", medians["economic_mpc 4 s"]) for h in HORIZONS))
+    # the default study: PID-V, the economic MPC at its own horizon, MPC-V at the six horizons
+    serial = cases * (means["pid_voltage"] + means["economic_mpc"] + sum(means[f"mpc_voltage {h:g} s"] for h in HORIZONS))
     report = {
         "small_study_runs": len(rows),
         "wall_1_worker_s": one,
         "wall_2_workers_s": two,
         "speedup_2_workers": one / two,
+        "mean_run_s": means,
         "median_run_s": medians,
         "default_study_estimate_2_workers_min": serial / (one / two) / 60,
         "machine": machine(),
     }
     print(f"small study ({len(rows)} runs): 1 worker {one:.1f} s, 2 workers {two:.1f} s, speed-up {one / two:.2f}x")
-    for label, value in sorted(medians.items()):
-        print(f"  {label:22s} {value:6.2f} s per run")
-    print(f"default study (672 cases x 13 runs) estimate on 2 workers: {report['default_study_estimate_2_workers_min']:.0f} min")
+    for label in sorted(means):
+        print(f"  {label:22s} mean {means[label]:6.2f} s, median {medians[label]:6.2f} s per run ({len(per_run[label])} runs)")
+    print(f"default study (672 cases x 8 runs) estimate on 2 workers: {report['default_study_estimate_2_workers_min']:.1f} min")
     finish(report, arguments.json)
 
 

@@ -185,12 +185,12 @@ def test_a_failed_stagewise_solve_is_retried_on_the_condensed_qp(monkeypatch):
     _, expected = first_step(*problem)
     original = kernel.solve
 
-    def one_iteration(*args):
+    def no_iteration(*args):
         args = list(args)
-        args[-2] = 1  # iteration limit
+        args[-3] = 0  # iteration limit: no iteration allowed
         return original(*args)
 
-    monkeypatch.setattr(kernel, "solve", one_iteration)
+    monkeypatch.setattr(kernel, "solve", no_iteration)
     _, info = first_step(*problem)
     assert info.solver == "daqp" and "stagewise: iteration limit" in info.status and not info.fallback
     np.testing.assert_allclose(info.predicted_inputs, expected.predicted_inputs, atol=1e-6)

@@ -135,6 +135,7 @@ def test_too_few_points_for_a_quintic():
         ("[study]\nschemes = ['fuzzy']\n", "unknown"),
         ("[study]\ndownhill = {start = 5, stop = 10}\n", "downhill angles must be <= 0"),
         ("[study]\nhorizons_s = [0]\n", "horizon"),
+        ("[study]\nhorizon_schemes = ['pid_voltage']\n", "horizon_schemes: 'pid_voltage' has no prediction horizon"),
         ("[study]\nuphill = {start = 0, stop = 13, step = -1}\n", "study.uphill.step"),
         ("[study]\ncolour = 'red'\n", "study.colour: unknown field"),
         ("[study\n", "not valid TOML"),
@@ -151,7 +152,8 @@ def test_report_of_a_small_study(tmp_path):
     from offroad_mpc.study.report import failure_map, write_report
 
     path = tmp_path / "r.sqlite"
-    spec = StudySpec(**{**SMALL.model_dump(), "schemes": ["pid_voltage", "economic_mpc"], "horizons_s": [4.0, 8.0]})
+    spec = StudySpec(**{**SMALL.model_dump(), "schemes": ["pid_voltage", "economic_mpc"], "horizons_s": [4.0, 8.0],
+                        "horizon_schemes": ["economic_mpc"]})
     sweep(spec, Scenario(), path, workers=2)
     with ResultStore(path) as store:
         rows = store.rows()

@@ -184,15 +184,23 @@ REFINE = 64
 """A sub-step whose predictor crosses a slope edge is redone in this many micro-steps, and a
 micro-step that still crosses it in as many nano-steps: the jump of the load torque at the edge
 costs 1/4096 of the first-order error it would otherwise."""
+NANO_CROSSINGS = 4
+"""Micro-steps per converter period refined into nano-steps. A robot that passes an edge needs one
+or two; one held on an edge (a stall at the foot of a climb: pushed up on the flat, rolled back on
+the slope) crosses it in nearly every micro-step, at almost zero speed, where nano-steps add
+4096 x the work for nothing (the mis-timed load jump moves the speed by alternating amounts that
+cancel). Further crossings in the period keep the 1/64 micro-step resolution."""
 
 
 @njit(cache=True)
 def refined_step(
     h, fine_props, nano_props, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
-    energies, p_start, p_mid, p_end, trial,
+    energies, p_start, p_mid, p_end, trial, nano_budget,
 ):
     """A sub-step that crosses a slope edge, in REFINE micro-steps; a micro-step that still
-    crosses one is itself redone in REFINE nano-steps (the load torque jumps at the edge)."""
+    crosses one is itself redone in REFINE nano-steps (the load torque jumps at the edge), up to
+    ``nano_budget`` of them. Returns the state and the number of micro-steps nano-refined."""
+    nano_used = 0
     hf = h / REFINE
     hn = hf / REFINE
     for m in range(REFINE):
@@ -206,7 +214,8 @@ def refined_step(
             p, edges, sines, cosines, time_indexed, tm, x, w, current, voltage, nw0,
             trial, p_start, p_mid, p_end,
         )
-        if segment_of(edges, ca) != segment_of(edges, cm):
+        if segment_of(edges, ca) != segment_of(edges, cm) and nano_used < nano_budget:
+            nano_used += 1
             for q in range(REFINE):
                 tq = tm + q * hn
                 cq = p[P_VNOM] * tq if time_indexed else x
@@ -222,7 +231,7 @@ def refined_step(
             x = nx
             w = nw
             current = ni
-    return x, w, current
+    return x, w, current, nano_used
 
 
 @njit(cache=True)
@@ -245,6 +254,7 @@ def advance(
     p_mid = np.empty(8)
     p_end = np.empty(8)
     trial = np.empty(8)
+    nano_budget = NANO_CROSSINGS
     phi0 = props[0]
     phi1 = props[1]
     for k in range(n_sub):
@@ -291,10 +301,11 @@ def advance(
             time_indexed, t, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
         )
         if segment_of(edges, coordinate_a) != segment_of(edges, coordinate):
-            x, w, current = refined_step(
+            x, w, current, nano_used = refined_step(
                 h, fine_props, nano_props, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
-                energies, p_start, p_mid, p_end, trial,
+                energies, p_start, p_mid, p_end, trial, nano_budget,
             )
+            nano_budget -= nano_used
         else:
             for j in range(8):
                 energies[j] = trial[j]

@@ -414,7 +414,9 @@ def sweep(
     downhill: Annotated[Optional[str], typer.Option(help="START:STOP[:STEP] degrees, e.g. -47:0:1")] = None,
     uphill: Annotated[Optional[str], typer.Option(help="START:STOP[:STEP] degrees, e.g. 0:13:1")] = None,
     schemes: Annotated[Optional[str], typer.Option(help="comma-separated schemes (optimum allowed)")] = None,
-    horizons: Annotated[Optional[str], typer.Option(help="comma-separated horizons [s] for mpc_voltage / economic_mpc")] = None,
+    horizons: Annotated[Optional[str], typer.Option(help="comma-separated horizons [s]")] = None,
+    horizon_schemes: Annotated[Optional[str], typer.Option(
+        help="schemes run at every horizon (default mpc_voltage; add economic_mpc for its horizon curve)")] = None,
     workers: Annotated[int, typer.Option(min=1, max=256)] = 2,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask distributed scheduler address")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
@@ -432,6 +434,8 @@ def sweep(
             changes[label] = value
     if schemes is not None:
         changes["schemes"] = [s.strip() for s in schemes.split(",") if s.strip()]
+    if horizon_schemes is not None:
+        changes["horizon_schemes"] = [s.strip() for s in horizon_schemes.split(",") if s.strip()]
     if horizons is not None:
         try:
             changes["horizons_s"] = [float(h) for h in horizons.split(",") if h.strip()]

@@ -181,27 +181,45 @@ def _response(A, B, P, Qux, Huu, fixed, stage, a_row, stop, s, kff, x):
 
 @njit(cache=True)
 def _cholesky_solve(M, rhs, k):
-    """Solve M y = rhs for the leading k x k block of a symmetric positive definite M."""
+    """Solve M y = rhs for the leading k x k block of a symmetric positive semidefinite M.
+
+    A pivot below 1e-12 of the largest diagonal marks a row that depends on the ones before it
+    (rows of the working set can become numerically dependent along an arc of the state
+    constraint); its y is set to 0, which solves the system when it is consistent, as the working
+    set's equations are (all hold at the current point). Empty result: M is not semidefinite.
+    """
     L = np.zeros((k, k))
+    dropped = np.zeros(k, dtype=np.bool_)
+    largest = 0.0
+    for j in range(k):
+        largest = max(largest, M[j, j])
+    floor = 1e-12 * largest
     for j in range(k):
         acc = M[j, j]
         for t in range(j):
             acc -= L[j, t] * L[j, t]
-        if not acc > 0.0:
-            return np.zeros(0)
+        if acc <= floor:
+            if acc < -1e-8 * largest:
+                return np.zeros(0)
+            dropped[j] = True
+            continue
         L[j, j] = np.sqrt(acc)
         for i in range(j + 1, k):
             acc = M[i, j]
             for t in range(j):
                 acc -= L[i, t] * L[j, t]
             L[i, j] = acc / L[j, j]
-    y = np.empty(k)
+    y = np.zeros(k)
     for i in range(k):
+        if dropped[i]:
+            continue
         acc = rhs[i]
         for t in range(i):
             acc -= L[i, t] * y[t]
         y[i] = acc / L[i, i]
     for i in range(k - 1, -1, -1):
+        if dropped[i]:
+            continue
         acc = y[i]
         for t in range(i + 1, k):
             acc -= L[t, i] * y[t]
@@ -210,9 +228,68 @@ def _cholesky_solve(M, rhs, k):
 
 
 @njit(cache=True)
+def _input_gradient(i, R, r, S, B, P, s, xs, us):
+    """dL/du_i at the working set's solution: stage terms plus B' (P x_{i+1} + s_{i+1}) (costate)."""
+    n = B.shape[1]
+    acc = R[i] * us[i] + r[i]
+    for a in range(n):
+        acc += S[i, a] * xs[i, a]
+        w = s[i + 1, a]
+        for b in range(n):
+            w += P[i + 1, a, b] * xs[i + 1, b]
+        acc += B[i, a] * w
+    return acc
+
+
+@njit(cache=True)
+def _guess_bounds(A, B, c, Q, S, R, q, r, lo, hi, x0, fixed, rounds, P, Qux, Huu, s, kff, xs, us, ufix):
+    """Primal-dual active-set rounds on the input bounds alone (output rows ignored).
+
+    Each round solves the problem with the current fixed set and then changes every input at once:
+    free inputs beyond a bound are fixed there, fixed inputs with a wrong-signed multiplier are
+    freed (Hintermueller, Ito & Kunisch 2002). When the preview changes where the input saturates,
+    this moves dozens of bounds per round where the primal active set moves one per iteration; it
+    only chooses the start of the exact method, so it may stop unconverged.
+    Returns the number of rounds used (the fixed set is updated in place; the factorisation in
+    P, Qux, Huu is that of the final set when it converged), or -1 on failure.
+    """
+    p = B.shape[0]
+    top = p
+    for used in range(1, rounds + 1):
+        if top > 0 and not _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
+            return -1
+        for i in range(p):
+            ufix[i] = hi[i] if fixed[i] > 0 else (lo[i] if fixed[i] < 0 else 0.0)
+        _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, p, s, kff, xs, us)
+        top = 0
+        largest = 1.0
+        for i in range(p):
+            largest = max(largest, abs(us[i]))
+        for i in range(p):
+            if fixed[i] == 0:
+                if us[i] > hi[i] + 1e-12 * largest:
+                    fixed[i] = 1
+                    top = i + 1
+                elif us[i] < lo[i] - 1e-12 * largest:
+                    fixed[i] = -1
+                    top = i + 1
+            else:
+                gradient = _input_gradient(i, R, r, S, B, P, s, xs, us)
+                if (gradient if fixed[i] < 0 else -gradient) < 0.0:
+                    fixed[i] = 0
+                    top = i + 1
+        if top == 0:
+            return used
+    return rounds
+
+
+@njit(cache=True)
 def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0,
-          u_start, fixed_start, iteration_limit, dual_tolerance):
-    """Solve the QP from the feasible start ``u_start`` with the working set ``fixed_start``.
+          u_start, fixed_start, iteration_limit, dual_tolerance, guess_rounds):
+    """Solve the QP from the start ``u_start`` with the inputs ``fixed_start`` at their bounds.
+
+    ``guess_rounds`` > 0 first revises the fixed set by :func:`_guess_bounds` and starts from its
+    solution (clipped). The start is made feasible by the slack.
 
     Returns (u, x, eps, fixed, rows_in_working_set, multipliers_of_rows, status, iterations).
     ``fixed`` is +1 (at hi), -1 (at lo) or 0 per stage; ``rho`` is the Hessian entry of eps.
@@ -222,6 +299,24 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     fixed = fixed_start.copy()
     u = np.empty(p)
     ufix = np.zeros(p)
+    P = np.empty((p + 1, n, n))
+    for a in range(n):
+        for b in range(n):
+            P[p, a, b] = Q[p, a, b]
+    Qux = np.empty((p, n))
+    Huu = np.empty(p)
+    s = np.empty((p + 1, n))
+    kff = np.empty(p)
+    xs = np.empty((p + 1, n))
+    us = np.empty(p)
+    factorised = False  # P, Qux, Huu hold the factorisation of the current fixed set
+    if guess_rounds > 0:
+        rounds = _guess_bounds(A, B, c, Q, S, R, q, r, lo, hi, x0, fixed, guess_rounds, P, Qux, Huu, s, kff, xs, us, ufix)
+        if rounds > 0:
+            factorised = rounds < guess_rounds
+            for i in range(p):
+                u_start[i] = us[i]
+    before = fixed.copy()
     for i in range(p):
         value = min(max(u_start[i], lo[i]), hi[i])
         if fixed[i] > 0:
@@ -268,17 +363,10 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
         k_rows = 1
         eps_fixed = False
         g[worst] = 0.0
+    for i in range(p):
+        if fixed[i] != before[i]:
+            factorised = False
     # --- work arrays
-    P = np.empty((p + 1, n, n))
-    for a in range(n):
-        for b in range(n):
-            P[p, a, b] = Q[p, a, b]
-    Qux = np.empty((p, n))
-    Huu = np.empty(p)
-    s = np.empty((p + 1, n))
-    kff = np.empty(p)
-    xs = np.empty((p + 1, n))
-    us = np.empty(p)
     qc = q.copy()
     responses = np.empty((MAX_ROWS, p + 1, n))
     s_work = np.empty((p + 1, n))
@@ -289,7 +377,7 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     dx = np.empty((p + 1, n))
     du = np.empty(p)
     dg = np.empty(m)
-    top = p
+    top = 0 if factorised else p
     status = ITERATION_LIMIT
     iterations = 0
     for iterations in range(1, iteration_limit + 1):
@@ -375,12 +463,17 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
                     block_index = i
         for l in range(m):
             acc = row_ecr[l] * deps
+            size = abs(acc)
             for a in range(n):
-                acc += row_coef[l, a] * dx[row_stage[l], a]
+                term = row_coef[l, a] * dx[row_stage[l], a]
+                acc += term
+                size += abs(term)
             dg[l] = acc
             if in_rows[l]:
                 continue
-            if acc < -1e-13 * (1.0 + abs(g[l])):
+            # a rate that is only rounding of its terms belongs to a row (nearly) dependent on the
+            # working set: adding it would make the Schur complement singular
+            if acc < -1e-9 * size and acc < -1e-13 * (1.0 + abs(g[l])):
                 step = max(g[l], 0.0) / (-acc)
                 if step < alpha:
                     alpha = step
@@ -434,13 +527,7 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
         for i in range(p):
             if fixed[i] == 0:
                 continue
-            acc = R[i] * us[i] + r[i]
-            for a in range(n):
-                acc += S[i, a] * xs[i, a]
-                w = s[i + 1, a]
-                for b in range(n):
-                    w += P[i + 1, a, b] * xs[i + 1, b]
-                acc += B[i, a] * w
+            acc = _input_gradient(i, R, r, S, B, P, s, xs, us)
             gradient[i] = acc
             largest = max(largest, abs(acc))
         # the most negative multiplier, relative to its scale

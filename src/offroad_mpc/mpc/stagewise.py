@@ -123,12 +123,14 @@ class StagewiseQP:
     """
 
     def __init__(self, A, B_u, B_v, C, D_v, weights, bounds: dict[str, np.ndarray], ecr: dict[str, np.ndarray],
-                 ecr_weight: float, iteration_limit: int | None = None, dual_tolerance: float = 1e-10) -> None:
+                 ecr_weight: float, iteration_limit: int | None = None, dual_tolerance: float = 1e-10,
+                 guess_rounds: int = 20) -> None:
         p = len(A)
         nv, ny = B_v[0].shape[1], C[0].shape[0]
         self.horizon, self.ny, self.nv = p, ny, nv
-        self.iteration_limit = int(iteration_limit or max(200, 4 * p))
+        self.iteration_limit = int(iteration_limit or max(200, p))
         self.dual_tolerance = float(dual_tolerance)
+        self.guess_rounds = int(guess_rounds)
         autonomous = autonomous_states(A, B_u)
         driven = np.setdiff1d(np.arange(A[0].shape[0]), autonomous)
         self.autonomous, self.driven, self.augmented_states = autonomous, driven, A[0].shape[0]
@@ -228,8 +230,8 @@ class StagewiseQP:
             x0[nx] = u_prev[0]
         u, x, slack, fixed, rows, _, code, iterations = kernel.solve(
             self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage, self._row_coef,
-            h, self._row_ecr, self._rho, x0, np.ascontiguousarray(u_start, dtype=float), fixed_start.astype(np.int64),
-            self.iteration_limit, self.dual_tolerance,
+            h, self._row_ecr, self._rho, x0, np.array(u_start, dtype=float), fixed_start.astype(np.int64),
+            self.iteration_limit, self.dual_tolerance, self.guess_rounds,
         )
         success = code == kernel.SOLVED and bool(np.all(np.isfinite(u)))
         states = np.empty((p + 1, self.augmented_states))

@@ -1,9 +1,9 @@
 """Energy against prediction horizon (thesis 5.4, Figures 5-2 .. 5-7) for MPC-V and the economic MPC.
 
-MPC-V keeps the thesis's settings except that, for horizons beyond 8 s, the moves are blocked in
-groups of ``blocking_steps`` (0.1 s by default) so that an 18 s horizon (900 steps) stays a QP of
-180 moves; at 8 s and below every step is a free move (m = p), as in the thesis. The economic MPC
-sees ``horizon_s`` times the rated speed of road ahead.
+MPC-V keeps the thesis's settings at every horizon: every step is a free move (m = p; 900 moves
+at 18 s, which the stage-wise QP solver handles in O(p)). ``blocking_steps`` > 1 blocks the moves
+of horizons beyond 8 s in groups of that many steps (fewer variables for the condensed QP; not
+needed by default). The economic MPC sees ``horizon_s`` times the rated speed of road ahead.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def horizon_study(
     scenario: Scenario,
     horizons_s: Sequence[float] = HORIZONS_S,
     schemes: Sequence[str] = ("mpc_voltage", "economic_mpc"),
-    blocking_steps: int = 5,
+    blocking_steps: int = 1,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:

@@ -49,7 +49,13 @@ class StudySpec(BaseModel):
     uphill: AngleRange = Field(default_factory=lambda: AngleRange(start=0, stop=13, step=1))
     schemes: list[str] = Field(default_factory=lambda: ["pid_voltage", "mpc_voltage", "economic_mpc"])
     horizons_s: list[float] = Field(default_factory=lambda: [4.0, 6.0, 8.0, 12.0, 16.0, 18.0])
-    blocking_steps: int = Field(5, ge=1, le=100, description="MPC-V moves blocked in groups of this many beyond 8 s")
+    horizon_schemes: list[str] = Field(
+        default_factory=lambda: ["mpc_voltage"],
+        description="schemes run at every horizon of horizons_s (mpc_voltage, economic_mpc); the others run at their "
+                    "own setting",
+    )
+    blocking_steps: int = Field(1, ge=1, le=100, description="MPC-V moves blocked in groups of this many beyond 8 s "
+                                "(1, the default: every move free, m = p, as the thesis)")
     robot: dict[str, list[float]] = Field(default_factory=dict, description="robot parameter variations, e.g. mass_kg = [5, 6]")
 
     @model_validator(mode="after")
@@ -61,6 +67,9 @@ class StudySpec(BaseModel):
             raise ValueError("downhill angles must be <= 0")
         if self.uphill.start < 0 or self.uphill.stop < 0:
             raise ValueError("uphill angles must be >= 0")
+        for name in self.horizon_schemes:
+            if name not in HORIZON_SCHEMES:
+                raise ValueError(f"horizon_schemes: {name!r} has no prediction horizon; choose from {', '.join(HORIZON_SCHEMES)}")
         for h in self.horizons_s:
             if not 0 < h <= 60:
                 raise ValueError(f"horizon {h} s is out of the allowed range (0, 60]")
@@ -80,7 +89,7 @@ def cases(spec: StudySpec, scenario: Scenario) -> list[tuple[str, dict[str, Any]
     for change in variations:
         robot = scenario.robot.replace(**change) if change else scenario.robot
         for scheme in spec.schemes:
-            horizons = spec.horizons_s if scheme in HORIZON_SCHEMES else [None]
+            horizons = spec.horizons_s if scheme in spec.horizon_schemes else [None]
             for horizon in horizons:
                 for down in spec.downhill.values():
                     for up in spec.uphill.values():
