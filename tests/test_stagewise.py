@@ -194,3 +194,21 @@ def test_a_failed_stagewise_solve_is_retried_on_the_condensed_qp(monkeypatch):
     _, info = first_step(*problem)
     assert info.solver == "daqp" and "stagewise: iteration limit" in info.status and not info.fallback
     np.testing.assert_allclose(info.predicted_inputs, expected.predicted_inputs, atol=1e-6)
+
+
+def test_the_thesis_ditch_run_is_the_same_with_the_condensed_qp():
+    # MPC-V (thesis settings, 8 s horizon) over the whole default ditch: the commanded voltage of
+    # every control period with the stage-wise solver equals the condensed QP solved by DAQP. The
+    # run passes through the arcs where the soft speed bound holds over many steps (the stall),
+    # where the stage-wise solver meets numerically dependent rows and restarts.
+    from offroad_mpc.runner import run_scheme
+    from offroad_mpc.scenario import Scenario
+
+    runs = {}
+    for solver in ("auto", "daqp"):
+        scenario = Scenario().with_changes(schemes={"mpc_voltage": {"qp_solver": solver}})
+        runs[solver] = run_scheme(scenario, "mpc_voltage")
+    assert runs["auto"].trajectory.controller_settings["qp_solver"] == "stagewise"
+    assert runs["daqp"].trajectory.controller_settings["qp_solver"] == "daqp"
+    np.testing.assert_allclose(runs["auto"].trajectory.command, runs["daqp"].trajectory.command, atol=1e-6)
+    assert runs["auto"].summary["energy_drawn_J"] == pytest.approx(runs["daqp"].summary["energy_drawn_J"], rel=1e-9)

@@ -114,6 +114,7 @@ class PreviewMPC(Controller):
         preview_iterations: int = 4,
         position_tolerance_m: float = 5e-3,
         control_horizon: int | list[int] | None = None,
+        solver: str = "auto",
     ) -> None:
         if horizon < 2:
             raise InputError(f"{design.name}.horizon = {horizon!r} is invalid (allowed range >= 2 steps)")
@@ -141,6 +142,7 @@ class PreviewMPC(Controller):
             model, prediction_horizon=self.horizon, control_horizon=self.horizon if control_horizon is None else control_horizon,
             weights=Weights(outputs=list(design.output_weights), inputs=design.mv_weight, input_rates=0.0),
             constraints=Constraints(u_min=-design.mv_limit, u_max=design.mv_limit, y_min=y_min, y_min_ecr=ecr),
+            solver=solver,
         )
         self.loads = TerrainLoadPreview(params, self.period_s)
         self.reference = np.array(design.references)
@@ -237,6 +239,7 @@ class PreviewMPC(Controller):
             "step_solve_time_median_ms": float(np.median(self.step_solve_times) * 1e3) if self.step_solve_times else None,
             "step_solve_time_max_ms": float(np.max(self.step_solve_times) * 1e3) if self.step_solve_times else None,
             "relaxation": self.relaxation,
+            "qp_solver": self.mpc.solver_name,
         }
 
 
@@ -266,9 +269,9 @@ class MPCVoltage(PreviewMPC):
     def __init__(self, params: RobotParams, horizon: int = 400, period_s: float = 0.02,
                  weights: tuple[float, float, float] = (1.0, 0.1, 0.1), preview: bool = True,
                  preview_iterations: int = 4, position_tolerance_m: float = 5e-3,
-                 control_horizon: int | list[int] | None = None) -> None:
+                 control_horizon: int | list[int] | None = None, solver: str = "auto") -> None:
         super().__init__(params, mpc_voltage_design(params, weights), horizon, period_s, preview, preview_iterations,
-                         position_tolerance_m, control_horizon)
+                         position_tolerance_m, control_horizon, solver)
 
 
 class MPCCurrent(PreviewMPC):
@@ -276,6 +279,6 @@ class MPCCurrent(PreviewMPC):
 
     def __init__(self, params: RobotParams, horizon: int = 400, period_s: float = 0.02,
                  weights: tuple[float, float] = (1.0, 0.1), preview: bool = True,
-                 preview_iterations: int = 4, position_tolerance_m: float = 5e-3) -> None:
+                 preview_iterations: int = 4, position_tolerance_m: float = 5e-3, solver: str = "auto") -> None:
         super().__init__(params, mpc_current_design(params, weights), horizon, period_s, preview, preview_iterations,
-                         position_tolerance_m)
+                         position_tolerance_m, solver=solver)

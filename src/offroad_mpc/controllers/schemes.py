@@ -139,6 +139,8 @@ class _PreviewMPCSettings(_Settings):
     weight_speed: float = Field(0.1, ge=0, le=1e6)
     preview: bool = True
     preview_iterations: int = Field(4, ge=1, le=20)
+    qp_solver: Literal["auto", "stagewise", "daqp", "osqp"] = Field(
+        "auto", description="auto: the stage-wise active set where it applies (m = p), else DAQP on the condensed QP")
 
 
 class MPCVoltageSettings(_PreviewMPCSettings):
@@ -178,14 +180,15 @@ def _mpc_voltage(params: RobotParams, values: dict[str, Any]) -> Controller:
         whole, rest = divmod(s.horizon_steps, s.blocking_steps)
         blocks = [s.blocking_steps] * whole + ([rest] if rest else [])
     return MPCVoltage(params, s.horizon_steps, s.period_s, (s.weight_voltage, s.weight_speed, s.weight_current),
-                      s.preview, s.preview_iterations, control_horizon=blocks)
+                      s.preview, s.preview_iterations, control_horizon=blocks, solver=s.qp_solver)
 
 
 def _mpc_current(params: RobotParams, values: dict[str, Any]) -> Controller:
     from offroad_mpc.controllers.mpc_voltage import MPCCurrent
 
     s = _validated(MPCCurrentSettings, "mpc_current", values)
-    return MPCCurrent(params, s.horizon_steps, s.period_s, (s.weight_current, s.weight_speed), s.preview, s.preview_iterations)
+    return MPCCurrent(params, s.horizon_steps, s.period_s, (s.weight_current, s.weight_speed), s.preview, s.preview_iterations,
+                      solver=s.qp_solver)
 
 
 def _economic_mpc(params: RobotParams, values: dict[str, Any]) -> Controller:

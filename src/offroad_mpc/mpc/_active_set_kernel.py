@@ -29,7 +29,12 @@ SOLVED = 0
 ITERATION_LIMIT = 1
 NUMERICAL_FAILURE = 2
 TOO_MANY_ROWS = 3
+CYCLING = 4
 MAX_ROWS = 48
+MAX_ROW_DROPS = 40
+"""Output rows dropped from the working set before the solve is declared cycling: rows that are
+numerically dependent (an arc of the state constraint with few free inputs) can be added and
+dropped in turn for ever; the caller then restarts differently."""
 
 
 @njit(cache=True)
@@ -378,6 +383,7 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     du = np.empty(p)
     dg = np.empty(m)
     top = 0 if factorised else p
+    row_drops = 0
     status = ITERATION_LIMIT
     iterations = 0
     for iterations in range(1, iteration_limit + 1):
@@ -558,6 +564,10 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
             fixed[drop_index] = 0
             top = drop_index + 1
         elif drop_kind == 2:
+            row_drops += 1
+            if row_drops > MAX_ROW_DROPS:
+                status = CYCLING
+                break
             in_rows[rows[drop_index]] = False
             for t in range(drop_index, k_rows - 1):
                 rows[t] = rows[t + 1]

@@ -26,7 +26,8 @@ from numba import njit
 from offroad_mpc.mpc import _active_set_kernel as kernel
 
 STATUS = {kernel.SOLVED: "optimal", kernel.ITERATION_LIMIT: "iteration limit",
-          kernel.NUMERICAL_FAILURE: "numerical failure", kernel.TOO_MANY_ROWS: "too many active output rows"}
+          kernel.NUMERICAL_FAILURE: "numerical failure", kernel.TOO_MANY_ROWS: "too many active output rows",
+          kernel.CYCLING: "cycling"}
 
 
 @dataclass
@@ -228,11 +229,21 @@ class StagewiseQP:
         x0[:nx] = x_full[self.driven]
         if self.has_uprev:
             x0[nx] = u_prev[0]
-        u, x, slack, fixed, rows, _, code, iterations = kernel.solve(
-            self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage, self._row_coef,
-            h, self._row_ecr, self._rho, x0, np.array(u_start, dtype=float), fixed_start.astype(np.int64),
-            self.iteration_limit, self.dual_tolerance, self.guess_rounds,
-        )
+        def attempt(start: np.ndarray, fixed: np.ndarray, rounds: int):
+            return kernel.solve(
+                self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage,
+                self._row_coef, h, self._row_ecr, self._rho, x0, np.array(start, dtype=float),
+                np.asarray(fixed, dtype=np.int64).copy(), self.iteration_limit, self.dual_tolerance, rounds,
+            )
+
+        u, x, slack, fixed, rows, _, code, iterations = attempt(u_start, fixed_start, self.guess_rounds)
+        if code != kernel.SOLVED:
+            # a second path to the same optimum: cold, one constraint at a time (where the warm
+            # start met numerically dependent rows, this one usually does not)
+            retry = attempt(np.zeros(p), np.zeros(p, dtype=np.int64), 0)
+            if retry[6] == kernel.SOLVED:
+                u, x, slack, fixed, rows, _, code, more = retry
+                iterations += more
         success = code == kernel.SOLVED and bool(np.all(np.isfinite(u)))
         states = np.empty((p + 1, self.augmented_states))
         states[:, self.driven] = x[:, :nx]
