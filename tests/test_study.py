@@ -179,3 +179,20 @@ def test_runs_in_workers_and_inline_use_one_blas_thread():
         assert pool.submit(_blas_threads).result() == 1
     with single_blas_thread():
         assert _blas_threads() == 1
+
+
+def test_the_default_study_is_the_issues_grid():
+    # 48 x 14 one-degree grid; PID-V and the economic MPC once, MPC-V at the six horizons with free
+    # moves (m = p) at every horizon
+    from offroad_mpc.study.sweep import cases
+
+    spec = StudySpec()
+    runs = cases(spec, Scenario())
+    assert len(runs) == 48 * 14 * 8
+    per_scheme = {}
+    for _, case, data in runs:
+        per_scheme.setdefault((case["scheme"], case["horizon_s"]), []).append(data)
+    assert sorted(per_scheme) == sorted([("pid_voltage", None), ("economic_mpc", None)]
+                                        + [("mpc_voltage", h) for h in (4.0, 6.0, 8.0, 12.0, 16.0, 18.0)])
+    longest = per_scheme[("mpc_voltage", 18.0)][0]["schemes"]["mpc_voltage"]
+    assert longest["horizon_steps"] == 900 and "blocking_steps" not in longest

@@ -618,7 +618,7 @@ class MPCController:
         if self._stagewise is not None:
             stagewise = self._solve_stagewise(x, preview, references, targets, commit)
             if stagewise.success:
-                unconstrained = not stagewise.active
+                unconstrained = not stagewise.constrained
                 decision = np.concatenate([stagewise.inputs[:, 0], [stagewise.slack]]) if self._soft else stagewise.inputs[:, 0]
             else:
                 after = f" (stagewise: {stagewise.status})"

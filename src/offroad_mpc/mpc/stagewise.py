@@ -43,7 +43,18 @@ class StagewiseResult:
     iterations: int
     solve_time_s: float
     fixed: np.ndarray  # +1 / -1 / 0 per stage: input at its upper / lower bound, free
-    active: list[tuple[str, int, int]] = field(default_factory=list)
+    rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # output rows held
+    labels: list[tuple[str, int, int]] = field(default_factory=list, repr=False)  # of every output row
+
+    @property
+    def constrained(self) -> bool:
+        """Whether any bound is active (else the solution is the unconstrained one)."""
+        return bool(len(self.rows)) or bool(np.any(self.fixed))
+
+    @property
+    def active(self) -> list[tuple[str, int, int]]:
+        """Active constraints as ``(kind, step, signal)``: ``u_bound``, ``y_min``, ``y_max``."""
+        return [("u_bound", int(i), 0) for i in np.flatnonzero(self.fixed)] + [self.labels[int(l)] for l in self.rows]
 
 
 def unsupported_reason(nu: int, blocks: Sequence[int], bounds: dict[str, np.ndarray], ecr: dict[str, np.ndarray]) -> str | None:
@@ -249,9 +260,8 @@ class StagewiseQP:
         states[:, self.driven] = x[:, :nx]
         states[:, self.autonomous] = d_traj
         outputs = np.einsum("kij,kj->ki", self._C_x, x[1:, :nx]) + offsets
-        active = [("u_bound", int(i), 0) for i in np.flatnonzero(fixed)] + [self._labels[int(l)] for l in rows]
         return StagewiseResult(
             inputs=u[:, None], states=states, outputs=outputs, slack=float(slack), status=STATUS[int(code)],
             success=success, iterations=int(iterations), solve_time_s=time.perf_counter() - started, fixed=fixed,
-            active=active,
+            rows=rows, labels=self._labels,
         )

@@ -27,7 +27,8 @@ def failure_map(rows: list[dict[str, Any]], label: str) -> str:
 
 
 def horizon_curve(rows: list[dict[str, Any]], metric: str, path: Path) -> Path | None:
-    """Median over the grid's common crossings of ``metric`` against horizon, per scheme."""
+    """Mean over the grid's common crossings of ``metric`` against horizon, per scheme, with the
+    10-90 % band across the grid and the number of crossings at each horizon."""
     from offroad_mpc.report.figures import SCHEME_COLOURS, plt
 
     schemes = sorted({r["scheme"] for r in rows if r["horizon_s"] is not None})
@@ -39,11 +40,20 @@ def horizon_curve(rows: list[dict[str, Any]], metric: str, path: Path) -> Path |
         horizons = sorted({r["horizon_s"] for r in members})
         cells = [{(r["downhill_deg"], r["uphill_deg"]) for r in members if r["horizon_s"] == h and r["summary"]["crossed"]} for h in horizons]
         common = set.intersection(*cells) if cells else set()
-        values = [np.median([r["summary"][metric] for r in members if r["horizon_s"] == h and (r["downhill_deg"], r["uphill_deg"]) in common])
-                  if common else np.nan for h in horizons]
-        axis.plot(horizons, values, "o-", color=SCHEME_COLOURS.get(scheme), label=f"{scheme} ({len(common)} common crossings)")
+        samples = [np.array([r["summary"][metric] for r in members if r["horizon_s"] == h and (r["downhill_deg"], r["uphill_deg"]) in common])
+                   for h in horizons]
+        colour = SCHEME_COLOURS.get(scheme)
+        means = [float(np.mean(v)) if len(v) else np.nan for v in samples]
+        axis.plot(horizons, means, "o-", color=colour, label=f"{scheme}: mean over {len(common)} common crossings")
+        if common:
+            axis.fill_between(horizons, [np.percentile(v, 10) for v in samples], [np.percentile(v, 90) for v in samples],
+                              color=colour, alpha=0.15, label=f"{scheme}: 10-90 % of the grid")
+        for h, mean, crossed in zip(horizons, means, cells):
+            axis.annotate(f"{len(crossed)} crossed", (h, mean), textcoords="offset points", xytext=(0, 8), fontsize=7,
+                          ha="center")
+    axis.ticklabel_format(axis="y", useOffset=False)
     axis.set_xlabel("prediction horizon [s]")
-    axis.set_ylabel(f"median {metric} [J]")
+    axis.set_ylabel(f"{metric.removesuffix('_J')} [J]")
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8)
     axis.set_title("Energy against prediction horizon over the study grid", fontsize=10)
