@@ -62,6 +62,10 @@ class Terrain:
         object.__setattr__(self, "edges_m", edges)
         object.__setattr__(self, "slopes_rad", slopes)
         object.__setattr__(self, "elevations_m", elevations)
+        # level road before the start and from the finish on, for a single-lookup slope_at
+        padded = np.concatenate([[0.0], slopes, [0.0]])
+        padded.flags.writeable = False
+        object.__setattr__(self, "_padded_slopes", padded)
 
     # ------------------------------------------------------------------ lookups
     @property
@@ -85,9 +89,8 @@ class Terrain:
     def slope_at(self, position_m: np.ndarray | float) -> np.ndarray | float:
         """Slope alpha(x) [rad]; level before 0 and from the finish line on."""
         position = np.asarray(position_m, dtype=float)
-        index = self.segment_index(position)
-        inside = (index >= 0) & (index < len(self.slopes_rad))
-        slope = np.where(inside, self.slopes_rad[np.clip(index, 0, len(self.slopes_rad) - 1)], 0.0)
+        # searchsorted(side="right") is 0 before the start, i + 1 in segment i, n + 1 from the finish
+        slope = self._padded_slopes[np.searchsorted(self.edges_m, position, side="right")]
         return float(slope) if slope.ndim == 0 else slope
 
     def elevation_at(self, position_m: np.ndarray | float) -> np.ndarray | float:
