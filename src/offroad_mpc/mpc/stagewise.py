@@ -151,7 +151,11 @@ class StagewiseQP:
         self.has_uprev = bool(np.any(w_du > 0))
         n = nx + (1 if self.has_uprev else 0)
         self.n, self.nx = n, nx
-        stack = lambda mats, rows, cols: np.array([m[np.ix_(rows, cols)] for m in mats]).reshape(len(mats), len(rows), len(cols))
+        def stack(mats: Sequence[np.ndarray], rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+            """Per-stage sub-matrices (p, len(rows), len(cols))."""
+            every = np.asarray(mats, dtype=float)
+            return np.ascontiguousarray(every[:, rows[:, None], cols[None, :]]).reshape(len(mats), len(rows), len(cols))
+
         self._A = np.zeros((p, n, n))
         self._A[:, :nx, :nx] = stack(A, driven, driven)
         self._B = np.zeros((p, n))
