@@ -67,3 +67,35 @@ def test_impossible_limits_are_reported_not_invented(params, ditch):
         optimal_crossing(params, ditch, dx_m=0.0)
     with pytest.raises(InputError, match="objective"):
         optimal_crossing(params, ditch, objective="cheap")
+
+
+@pytest.mark.parametrize("multiplier", [0.0, 0.7])
+def test_banded_backward_dp_equals_the_dense_numpy_recursion(multiplier):
+    # the compiled DP scans only each row's admissible band; the reference is the plain numpy
+    # recursion argmin(cost + multiplier dt + value) over all next speeds (first-minimum ties,
+    # all-infinite rows give index 0)
+    from offroad_mpc.optimal import _backward, _stacked
+
+    rng = np.random.default_rng(3)
+    speeds, steps = 40, 25
+    tables = []
+    for _ in range(3):
+        cost = rng.normal(size=(speeds, speeds)).round(1)  # rounded: ties occur
+        centre = np.arange(speeds)[:, None]
+        band = np.abs(np.arange(speeds)[None, :] - centre) <= rng.integers(1, 6, size=(speeds, 1))
+        cost = np.where(band, cost, np.inf)
+        cost[rng.integers(speeds)] = np.inf  # a row with no admissible next speed
+        dt = np.where(band, rng.uniform(0.01, 0.1, size=(speeds, speeds)), np.inf)
+        tables.append((cost, dt))
+    which = rng.integers(0, 3, size=steps)
+    terminal = np.where(rng.uniform(size=speeds) < 0.2, np.inf, 0.0)
+    policy = np.zeros((steps, speeds), dtype=np.int32)
+    value = _backward(*_stacked(tables), which.astype(np.int64), multiplier, terminal.copy(), policy)
+    expected_value = terminal.copy()
+    for j in range(steps - 1, -1, -1):
+        cost, dt = tables[which[j]]
+        total = cost + (multiplier * dt if multiplier else 0.0) + expected_value[None, :]
+        expected_policy = np.argmin(total, axis=1)
+        expected_value = total[np.arange(speeds), expected_policy]
+        np.testing.assert_array_equal(policy[j], expected_policy)
+    np.testing.assert_array_equal(value, expected_value)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
 from offroad_mpc.errors import InputError
 from offroad_mpc.params import RobotParams
@@ -110,6 +111,52 @@ def _transition_costs(params: RobotParams, slope: float, dx: float, speeds: np.n
     return np.where(admissible, cost, np.inf), np.where(admissible, dt, np.inf), voltage, current, energy, drawn
 
 
+@njit(cache=True)
+def _backward(costs, dts, first, last, which, multiplier, value, policy):
+    """Backward DP over the position steps: ``policy[j, a]`` is the best next speed index from
+    speed ``a`` at step ``j``, for the tables ``costs[which[j]]`` (and ``dts``, weighted by the
+    time multiplier). ``value`` (the terminal values on entry) ends as the values at step 0.
+
+    Only the admissible band of each row is scanned, ``first[k, a] .. last[k, a]`` (the voltage
+    and current limits bound the acceleration over one dx: about ten of 150 next speeds); outside
+    it the cost is infinite. The result is the same as ``argmin(cost + multiplier * dt +
+    value[None, :], axis=1)`` in numpy, including the first-minimum tie rule and an all-infinite
+    row giving index 0.
+    """
+    steps, speeds = policy.shape
+    new = np.empty(speeds)
+    for j in range(steps - 1, -1, -1):
+        k = which[j]
+        cost = costs[k]
+        dt = dts[k]
+        for a in range(speeds):
+            best = np.inf
+            arg = 0
+            for b in range(first[k, a], last[k, a] + 1):
+                total = cost[a, b] + multiplier * dt[a, b] + value[b] if multiplier != 0.0 else cost[a, b] + value[b]
+                if total < best:
+                    best = total
+                    arg = b
+            policy[j, a] = arg
+            new[a] = best
+        for a in range(speeds):
+            value[a] = new[a]
+    return value
+
+
+def _stacked(tables: list[tuple]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Cost and time tables as (k, N, N) arrays, and each row's first and last admissible column
+    (an empty band, first > last, where none is)."""
+    costs = np.ascontiguousarray([t[0] for t in tables])
+    dts = np.ascontiguousarray([t[1] for t in tables])
+    finite = np.isfinite(costs)
+    count = costs.shape[2]
+    any_finite = finite.any(axis=2)
+    first = np.where(any_finite, np.argmax(finite, axis=2), 0).astype(np.int64)
+    last = np.where(any_finite, count - 1 - np.argmax(finite[:, :, ::-1], axis=2), -1).astype(np.int64)
+    return costs, dts, first, last
+
+
 class SpatialPlanner:
     """Backward dynamic programming over a position window, with transition tables cached by slope.
 
@@ -141,13 +188,18 @@ class SpatialPlanner:
     def plan(self, slopes: np.ndarray, start_index: int, multiplier: float = 0.0, terminal: np.ndarray | None = None):
         """Optimal speed indices along the window from ``start_index`` (None if nothing is admissible)."""
         steps = len(slopes)
-        value = np.zeros(len(self.speeds)) if terminal is None else terminal.copy()
+        value = np.zeros(len(self.speeds)) if terminal is None else np.array(terminal, dtype=float)
         policy = np.zeros((steps, len(self.speeds)), dtype=np.int32)
-        for j in range(steps - 1, -1, -1):
-            cost, dt = self.table(slopes[j])[:2]
-            total = cost + (multiplier * dt if multiplier else 0.0) + value[None, :]
-            policy[j] = np.argmin(total, axis=1)
-            value = total[np.arange(len(self.speeds)), policy[j]]
+        distinct: dict[int, int] = {}
+        tables = []
+        which = np.empty(steps, dtype=np.int64)
+        for j, slope in enumerate(slopes):
+            table = self.table(slope)
+            if id(table) not in distinct:
+                distinct[id(table)] = len(tables)
+                tables.append(table)
+            which[j] = distinct[id(table)]
+        value = _backward(*_stacked(tables), which, float(multiplier), value, policy)
         if not np.isfinite(value[start_index]):
             return None
         index = np.zeros(steps + 1, dtype=int)
@@ -188,20 +240,18 @@ def optimal_crossing(
     slopes = np.asarray(terrain.slope_at(midpoints))
     # transitions depend only on the slope: compute each distinct slope once
     tables = {}
-    for slope in np.unique(slopes):
+    distinct, which = np.unique(slopes, return_inverse=True)
+    for slope in distinct:
         tables[float(slope)] = _transition_costs(params, float(slope), dx, speeds, objective)
+    stacked = _stacked([tables[float(slope)] for slope in distinct])
+    which = which.astype(np.int64)
     terminal = np.zeros(len(speeds))
     if terminal_speed_max_mps is not None:
         terminal = np.where(speeds <= terminal_speed_max_mps + 1e-12, 0.0, np.inf)
 
     def solve(multiplier: float):
-        value = terminal.copy()
         policy = np.zeros((steps, len(speeds)), dtype=np.int32)
-        for j in range(steps - 1, -1, -1):
-            cost, dt = tables[float(slopes[j])][:2]
-            total = cost + (multiplier * dt if multiplier else 0.0) + value[None, :]
-            policy[j] = np.argmin(total, axis=1)
-            value = total[np.arange(len(speeds)), policy[j]]
+        value = _backward(*stacked, which, float(multiplier), terminal.copy(), policy)
         return value, policy
 
     def forward(policy):
