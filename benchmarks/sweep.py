@@ -1,4 +1,4 @@
-"""Sweep throughput: 1 vs 2 workers on a 60-run study, time per run per controller, and the
+"""Sweep throughput: 1 vs 2 workers on a 80-run study, time per run per controller, and the
 extrapolated wall time of the default study (48 x 14 one-degree grid, PID-V, MPC-V at 6 horizons,
 the economic MPC at its own horizon).
 
@@ -38,22 +38,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path)
     arguments = parser.parse_args()
-    # 5 x 4 cases x (PID-V, economic MPC, MPC-V at 4 s) = 60 runs, about 20 s on one worker: large
-    # enough that the pool's start-up does not hide the speed-up
+    # 5 x 4 cases x (PID-V, economic MPC, MPC-V at 4 and 8 s) = 80 runs, about 25 s on one worker:
+    # large enough that the pool's start-up (about a second per worker) does not hide the speed-up
     spec = StudySpec(downhill=AngleRange(start=-47, stop=0, step=11.75), uphill=AngleRange(start=0, stop=13, step=4.3333),
-                     schemes=["pid_voltage", "economic_mpc", "mpc_voltage"], horizons_s=[4.0])
+                     schemes=["pid_voltage", "economic_mpc", "mpc_voltage"], horizons_s=[4.0, 8.0])
     one, rows = timed_sweep(spec, 1)
     two, _ = timed_sweep(spec, 2)
     per_run: dict[str, list[float]] = {}
     for row in rows:
         label = row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
         per_run.setdefault(label, []).append(row["elapsed_s"])
-    # MPC-V at every horizon on 2 x 2 ditches (steep and gentle sides: stalls and crossings), one worker
-    sample = StudySpec(downhill=AngleRange(start=-47, stop=-12, step=35), uphill=AngleRange(start=4, stop=13, step=9),
-                       schemes=["mpc_voltage"], horizons_s=list(HORIZONS))
+    # MPC-V at the other horizons on 3 x 3 ditches (steep, middle and level sides: crossings and,
+    # on the 13 deg climbs after shallow drops, stalls), one worker
+    sample = StudySpec(downhill=AngleRange(start=-47, stop=0, step=23.5), uphill=AngleRange(start=0, stop=13, step=6.5),
+                       schemes=["mpc_voltage"], horizons_s=[h for h in HORIZONS if h not in (4.0, 8.0)])
     _, horizon_rows = timed_sweep(sample, 1)
     for row in horizon_rows:
-        if row["horizon_s"] != 4.0:
+        if row["horizon_s"] not in (4.0, 8.0):
             per_run.setdefault(f"mpc_voltage {row['horizon_s']:g} s", []).append(row["elapsed_s"])
     means = {label: statistics.fmean(times) for label, times in per_run.items()}
     medians = {label: statistics.median(times) for label, times in per_run.items()}
@@ -62,6 +63,7 @@ def main() -> None:
     serial = cases * (means["pid_voltage"] + means["economic_mpc"] + sum(means[f"mpc_voltage {h:g} s"] for h in HORIZONS))
     report = {
         "small_study_runs": len(rows),
+        "note": "per-run times from 1-worker sweeps; the estimate divides by the measured 2-worker speed-up",
         "wall_1_worker_s": one,
         "wall_2_workers_s": two,
         "speedup_2_workers": one / two,

@@ -8,7 +8,7 @@ offroad-mpc horizon -q --terrain ditch:0,9.75 --output "$out/horizon"
 cp "$out/horizon/horizon.png" docs/figures/horizon_0_9.75.png
 offroad-mpc run -q --rig rig-47-13 --output "$out/rig" --scheme pid_voltage_tuned --scheme economic_mpc --scheme open_loop_voltage
 cp "$out/rig/comparison.png" docs/figures/rig_47_13.png
-# the study figures come from the full default study (30 min on 2 cores):
+# the study figures come from the full default study (18 min on 2 cores):
 #   offroad-mpc sweep --store "$out/sweep.sqlite" && offroad-mpc fit --store "$out/sweep.sqlite" --output "$out/study"
 #   offroad-mpc report --store "$out/sweep.sqlite" --output "$out/study"
 #   surface_mpc_voltage_8_s.png, surface_economic_mpc.png, study_horizon.png -> docs/figures/study_*.png
