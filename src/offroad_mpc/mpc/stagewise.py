@@ -244,6 +244,7 @@ class StagewiseQP:
         x0[:nx] = x_full[self.driven]
         if self.has_uprev:
             x0[nx] = u_prev[0]
+
         def attempt(start: np.ndarray, fixed: np.ndarray, rounds: int):
             return kernel.solve(
                 self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage,
