@@ -142,49 +142,6 @@ def _forward(A, B, Qux, Huu, fixed, ufix, c, x0, stop, kff, x, u):
 
 
 @njit(cache=True)
-def _response(A, B, P, Qux, Huu, fixed, stage, a_row, stop, s, kff, x):
-    """States of the reduced LQ problem driven only by a linear term -a_row on x_stage (x_0 = 0)."""
-    p, n = B.shape
-    w = np.empty(n)
-    for a in range(n):
-        s[stage, a] = -a_row[a]
-    for i in range(stage - 1, -1, -1):
-        for a in range(n):
-            w[a] = s[i + 1, a]
-        if fixed[i] == 0:
-            hu = 0.0
-            for a in range(n):
-                hu += B[i, a] * w[a]
-            k = -hu / Huu[i]
-            kff[i] = k
-            for a in range(n):
-                acc = Qux[i, a] * k
-                for b in range(n):
-                    acc += A[i, b, a] * w[b]
-                s[i, a] = acc
-        else:
-            kff[i] = 0.0
-            for a in range(n):
-                acc = 0.0
-                for b in range(n):
-                    acc += A[i, b, a] * w[b]
-                s[i, a] = acc
-    for a in range(n):
-        x[0, a] = 0.0
-    for i in range(stop):
-        ui = 0.0
-        if fixed[i] == 0:
-            ui = kff[i] if i < stage else 0.0
-            for a in range(n):
-                ui -= Qux[i, a] * x[i, a] / Huu[i]
-        for a in range(n):
-            acc = B[i, a] * ui
-            for b in range(n):
-                acc += A[i, a, b] * x[i, b]
-            x[i + 1, a] = acc
-
-
-@njit(cache=True)
 def _cholesky_solve(M, rhs, k):
     """Solve M y = rhs for the leading k x k block of a symmetric positive semidefinite M.
 
@@ -334,16 +291,9 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
             fixed[i] = -1
         u[i] = value
         ufix[i] = value
-    # --- feasible start: simulate, then the smallest eps that satisfies every row
+    # --- feasible start: simulate (every input as given), then the smallest eps that satisfies every row
     x = np.empty((p + 1, n))
-    for a in range(n):
-        x[0, a] = x0[a]
-    for i in range(p):
-        for a in range(n):
-            acc = c[i, a] + B[i, a] * u[i]
-            for b in range(n):
-                acc += A[i, a, b] * x[i, b]
-            x[i + 1, a] = acc
+    _forward(A, B, Qux, Huu, np.ones(p, dtype=np.int64), u, c, x0, p, kff, x, us)
     g = np.empty(m)
     eps = 0.0
     worst = -1
@@ -373,7 +323,14 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
             factorised = False
     # --- work arrays
     qc = q.copy()
+    # the response to one row's multiplier: the same sweep with no offsets, start or fixed
+    # values, and the linear term -a_row on the row's stage alone
     responses = np.empty((MAX_ROWS, p + 1, n))
+    zero_stages = np.zeros(p)
+    zero_offsets = np.zeros((p, n))
+    zero_state = np.zeros(n)
+    unit_term = np.zeros((p + 1, n))
+    u_work = np.empty(p)
     s_work = np.empty((p + 1, n))
     k_work = np.empty(p)
     M = np.empty((MAX_ROWS, MAX_ROWS))
@@ -406,7 +363,12 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
             _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, last, s, kff, xs, us)
             for t in range(k_rows):
                 l = rows[t]
-                _response(A, B, P, Qux, Huu, fixed, row_stage[l], row_coef[l], last, s_work, k_work, responses[t])
+                for a in range(n):
+                    unit_term[row_stage[l], a] = -row_coef[l, a]
+                _sweep(A, B, S, R, P, Qux, Huu, fixed, zero_stages, zero_offsets, unit_term, zero_stages, zero_state,
+                       last, s_work, k_work, responses[t], u_work)
+                for a in range(n):
+                    unit_term[row_stage[l], a] = 0.0
             # M mu = -g0 with M_tv = a_t' x^v_{j_t} + e_t e_v / rho (eps free): x^v is the
             # response to mu_v = 1, so M = A_W H^-1 A_W' + e e' / rho is positive definite
             for t in range(k_rows):

@@ -387,10 +387,7 @@ class MPCController:
     def _build_problem(self, prediction: Prediction) -> None:
         """Hessian, linear-term maps, constraint rows and the DMC gain for a prediction."""
         p, nu, ny = self.horizon, self.model.nu, self.model.ny
-        E, starts = blocking_matrix(p, self.blocks, nu)
-        self._E, self._starts = E, starts
-        nz = E.shape[1]
-        self._nz = nz
+        E, nz = self._E, self._nz  # the blocking expansion, built in __init__
         qy = (self._wy**2).ravel()
         qu = (self._wu**2).ravel()
         qdu = (self._wdu**2).ravel()

@@ -61,7 +61,7 @@ def unsupported_reason(nu: int, blocks: Sequence[int], bounds: dict[str, np.ndar
     """Why a design cannot use the stage-wise solver, or None."""
     if nu != 1:
         return "more than one manipulated variable"
-    if any(b != 1 for b in blocks[:-1]) or blocks[-1] != 1:
+    if any(b != 1 for b in blocks):
         return "move blocking"
     if np.any(np.isfinite(bounds["du_min"])) or np.any(np.isfinite(bounds["du_max"])):
         return "rate bounds"
