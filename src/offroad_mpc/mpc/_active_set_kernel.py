@@ -13,7 +13,8 @@ equality-constrained problem of a working set is solved by one Riccati factorisa
 fixed inputs removed (O(p)) and, for the k output rows in it, a k x k Schur complement built from
 k sensitivity sweeps (each O(p)): the rows are few (one soft-constraint slack ties them together),
 the fixed inputs many, and a fixed input costs nothing. Every iterate is feasible: the start is
-the shifted previous plan with eps large enough, which a soft-constrained problem always allows.
+the solution of the guessing rounds (:func:`_guess`) when they converge, else their inputs,
+clipped, with eps large enough, which a soft-constrained problem always allows.
 
 Multipliers of fixed inputs come from the value-function gradient P_{i+1} x_{i+1} + s_{i+1} (the
 costate), so the optimality check is O(p) as well. Iterations add one blocking constraint or drop
@@ -78,17 +79,23 @@ def _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
 
 
 @njit(cache=True)
-def _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, stop, s, kff, x, u):
-    """Backward linear sweep over all stages, forward simulation to stage ``stop``.
+def _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, last, s, kff, x, u):
+    """Backward linear sweep, then forward simulation over all stages.
 
     ``q`` holds the linear state terms (p+1, n), ``r`` the input terms, ``c`` the dynamics offsets,
-    ``ufix`` the values of fixed inputs. Writes s (costate offsets), kff, x[0..stop], u[0..stop-1].
+    ``ufix`` the values of fixed inputs; all are zero beyond stage ``last`` (p: anywhere), whose
+    stages the backward sweep then skips. Writes s (costate offsets), kff, x[0..p], u[0..p-1].
     """
     p, n = B.shape
     w = np.empty(n)
+    for i in range(last + 1, p + 1):
+        for a in range(n):
+            s[i, a] = 0.0
+    for i in range(last, p):
+        kff[i] = 0.0
     for a in range(n):
-        s[p, a] = q[p, a]
-    for i in range(p - 1, -1, -1):
+        s[last, a] = q[last, a]
+    for i in range(last - 1, -1, -1):
         for a in range(n):
             acc = s[i + 1, a]
             for b in range(n):
@@ -118,7 +125,7 @@ def _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, stop, s, kff, x, u
                     acc += A[i, b, a] * w[b]
                 s[i, a] = acc
             kff[i] = 0.0
-    _forward(A, B, Qux, Huu, fixed, ufix, c, x0, stop, kff, x, u)
+    _forward(A, B, Qux, Huu, fixed, ufix, c, x0, p, kff, x, u)
 
 
 @njit(cache=True)
@@ -204,25 +211,122 @@ def _input_gradient(i, R, r, S, B, P, s, xs, us):
 
 
 @njit(cache=True)
-def _guess_bounds(A, B, c, Q, S, R, q, r, lo, hi, x0, fixed, rounds, P, Qux, Huu, s, kff, xs, us, ufix):
-    """Primal-dual active-set rounds on the input bounds alone (output rows ignored).
+def _workspace(p, n):
+    """Work arrays of :func:`_eqp` (allocated once per solve)."""
+    return (np.empty((MAX_ROWS, p + 1, n)), np.empty((MAX_ROWS, p)), np.empty((MAX_ROWS, p + 1, n)), np.zeros(p),
+            np.zeros((p, n)), np.zeros(n), np.zeros((p + 1, n)), np.empty(p), np.empty((MAX_ROWS, MAX_ROWS)),
+            np.empty(MAX_ROWS))
 
-    Each round solves the problem with the current fixed set and then changes every input at once:
-    free inputs beyond a bound are fixed there, fixed inputs with a wrong-signed multiplier are
-    freed (Hintermueller, Ito & Kunisch 2002). When the preview changes where the input saturates,
-    this moves dozens of bounds per round where the primal active set moves one per iteration; it
-    only chooses the start of the exact method, so it may stop unconverged.
-    Returns the number of rounds used (the fixed set is updated in place; the factorisation in
-    P, Qux, Huu is that of the final set when it converged), or -1 on failure.
+
+@njit(cache=True)
+def _eqp(A, B, S, R, P, Qux, Huu, fixed, lo, hi, c, q, r, x0, row_stage, row_coef, row_h, row_ecr, rho,
+         rows, k_rows, eps_fixed, workspace, ufix, s, kff, xs, us, mu):
+    """Solution of the working set's equality-constrained problem (P, Qux, Huu factorise ``fixed``).
+
+    Fixed inputs at their bounds, the k output rows ``rows[:k_rows]`` at equality, eps free unless
+    ``eps_fixed`` (then eps = 0). The solution is that without the rows plus, per row, its
+    multiplier times the response to a unit multiplier (one sweep each, the problem is linear in
+    them). Writes it to xs, us, its costate offsets to s and the row multipliers to mu[:k_rows];
+    returns its eps, or NaN when the Schur complement is not semidefinite.
+    """
+    response_x, response_u, response_s, zero_stages, zero_offsets, zero_state, unit_term, k_work, M, rhs = workspace
+    p, n = B.shape
+    for i in range(p):
+        ufix[i] = hi[i] if fixed[i] > 0 else (lo[i] if fixed[i] < 0 else 0.0)
+    _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, p, s, kff, xs, us)
+    if k_rows == 0:
+        return 0.0
+    # the response to one row's multiplier: the same sweep with no offsets, start or fixed values,
+    # and the linear term -a_row on the row's stage alone (nothing beyond it)
+    for t in range(k_rows):
+        l = rows[t]
+        stage = row_stage[l]
+        for a in range(n):
+            unit_term[stage, a] = -row_coef[l, a]
+        _sweep(A, B, S, R, P, Qux, Huu, fixed, zero_stages, zero_offsets, unit_term, zero_stages, zero_state,
+               stage, response_s[t], k_work, response_x[t], response_u[t])
+        for a in range(n):
+            unit_term[stage, a] = 0.0
+    # M mu = -g0 with M_tv = a_t' x^v_{j_t} + e_t e_v / rho (eps free): x^v is the response to
+    # mu_v = 1, so M = A_W H^-1 A_W' + e e' / rho is positive definite
+    for t in range(k_rows):
+        l = rows[t]
+        acc = row_h[l]
+        for a in range(n):
+            acc += row_coef[l, a] * xs[row_stage[l], a]
+        rhs[t] = -acc
+        for v in range(k_rows):
+            acc = 0.0
+            for a in range(n):
+                acc += row_coef[l, a] * response_x[v, row_stage[l], a]
+            if not eps_fixed:
+                acc += row_ecr[l] * row_ecr[rows[v]] / rho
+            M[t, v] = acc
+    for t in range(k_rows):
+        for v in range(t):
+            average = 0.5 * (M[t, v] + M[v, t])
+            M[t, v] = average
+            M[v, t] = average
+    solution = _cholesky_solve(M, rhs, k_rows)
+    if solution.shape[0] == 0:
+        return np.nan
+    eps_new = 0.0
+    for t in range(k_rows):
+        weight = solution[t]
+        mu[t] = weight
+        if not eps_fixed:
+            eps_new += weight * row_ecr[rows[t]] / rho
+        for i in range(p):
+            us[i] += weight * response_u[t, i]
+        for i in range(p + 1):
+            for a in range(n):
+                xs[i, a] += weight * response_x[t, i, a]
+                s[i, a] += weight * response_s[t, i, a]
+    return eps_new
+
+
+@njit(cache=True)
+def _row_values(row_stage, row_coef, row_h, row_ecr, x, eps, g):
+    """g_l = a_l' x_{j_l} + h_l + e_l eps for every output row."""
+    n = row_coef.shape[1]
+    for l in range(row_stage.shape[0]):
+        acc = row_h[l] + row_ecr[l] * eps
+        for a in range(n):
+            acc += row_coef[l, a] * x[row_stage[l], a]
+        g[l] = acc
+
+
+@njit(cache=True)
+def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0, fixed, rows, in_rows,
+           k_rows, rounds, dual_tolerance, workspace, P, Qux, Huu, ufix, s, kff, xs, us, mu, g):
+    """Primal-dual active-set rounds on the input bounds and one output row.
+
+    Each round solves the equality-constrained problem of the current set and then changes it at
+    once: free inputs beyond a bound are fixed there, fixed inputs with a wrong-signed multiplier
+    are freed (Hintermueller, Ito & Kunisch 2002). When the preview changes where the input
+    saturates, this moves dozens of bounds per round where the primal active set moves one per
+    iteration. The rows share one slack, so the binding one is the most violated: the round's row
+    (starting from the previous solution's) leaves if its multiplier is negative and is replaced by
+    the most violated row outside. Holding several rows at equality at once (plain PDAS on the
+    rows) forces the slack up to meet them all and cycles; at the optimum of the crossing one row
+    binds (in the stall of thesis MPC-V at 18 s, 1198 of 1537 solves; none in 337; two in 2). The
+    rounds only choose the start of the exact method, so they may stop unconverged.
+
+    Returns (rounds used or -1 on failure, converged, k_rows, eps). Converged: the last round
+    changed nothing, so the set's solution (xs, us, eps, mu) satisfies every optimality condition
+    and P, Qux, Huu factorise it.
     """
     p = B.shape[0]
+    m = row_stage.shape[0]
     top = p
+    eps = 0.0
     for used in range(1, rounds + 1):
         if top > 0 and not _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
-            return -1
-        for i in range(p):
-            ufix[i] = hi[i] if fixed[i] > 0 else (lo[i] if fixed[i] < 0 else 0.0)
-        _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, p, s, kff, xs, us)
+            return -1, False, k_rows, 0.0
+        eps = _eqp(A, B, S, R, P, Qux, Huu, fixed, lo, hi, c, q, r, x0, row_stage, row_coef, row_h, row_ecr, rho,
+                   rows, k_rows, False, workspace, ufix, s, kff, xs, us, mu)
+        if not np.isfinite(eps):
+            return -1, False, k_rows, 0.0
         top = 0
         largest = 1.0
         for i in range(p):
@@ -240,18 +344,39 @@ def _guess_bounds(A, B, c, Q, S, R, q, r, lo, hi, x0, fixed, rounds, P, Qux, Huu
                 if (gradient if fixed[i] < 0 else -gradient) < 0.0:
                     fixed[i] = 0
                     top = i + 1
-        if top == 0:
-            return used
-    return rounds
+        changed = top > 0
+        if k_rows > 0 and mu[0] / max(1.0, abs(mu[0])) < -dual_tolerance:
+            in_rows[rows[0]] = False
+            k_rows = 0
+            changed = True
+        _row_values(row_stage, row_coef, row_h, row_ecr, xs, eps, g)
+        worst = -1
+        need = 0.0
+        for l in range(m):
+            if not in_rows[l] and g[l] < -1e-9 * (1.0 + abs(row_h[l])) and -g[l] / row_ecr[l] > need:
+                need = -g[l] / row_ecr[l]
+                worst = l
+        if worst >= 0:
+            if k_rows > 0:
+                in_rows[rows[0]] = False
+            rows[0] = worst
+            in_rows[worst] = True
+            k_rows = 1
+            changed = True
+        if not changed:
+            return used, True, k_rows, eps
+    return rounds, False, k_rows, eps
 
 
 @njit(cache=True)
 def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0,
-          u_start, fixed_start, iteration_limit, dual_tolerance, guess_rounds):
+          u_start, fixed_start, rows_start, iteration_limit, dual_tolerance, guess_rounds):
     """Solve the QP from the start ``u_start`` with the inputs ``fixed_start`` at their bounds.
 
-    ``guess_rounds`` > 0 first revises the fixed set by :func:`_guess_bounds` and starts from its
-    solution (clipped). The start is made feasible by the slack.
+    ``guess_rounds`` > 0 first revises the fixed set and the binding output row (the first of
+    ``rows_start``) by :func:`_guess`; when it converges the exact method starts at its solution
+    with its row (and only checks it), else from its inputs, clipped, with the worst row. The start
+    is made feasible by the slack.
 
     Returns (u, x, eps, fixed, rows_in_working_set, multipliers_of_rows, status, iterations).
     ``fixed`` is +1 (at hi), -1 (at lo) or 0 per stage; ``rho`` is the Hessian entry of eps.
@@ -271,78 +396,90 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     kff = np.empty(p)
     xs = np.empty((p + 1, n))
     us = np.empty(p)
-    factorised = False  # P, Qux, Huu hold the factorisation of the current fixed set
-    if guess_rounds > 0:
-        rounds = _guess_bounds(A, B, c, Q, S, R, q, r, lo, hi, x0, fixed, guess_rounds, P, Qux, Huu, s, kff, xs, us, ufix)
-        if rounds > 0:
-            factorised = rounds < guess_rounds
-            for i in range(p):
-                u_start[i] = us[i]
-    before = fixed.copy()
-    for i in range(p):
-        value = min(max(u_start[i], lo[i]), hi[i])
-        if fixed[i] > 0:
-            value = hi[i]
-        elif fixed[i] < 0:
-            value = lo[i]
-        elif value == hi[i]:
-            fixed[i] = 1
-        elif value == lo[i]:
-            fixed[i] = -1
-        u[i] = value
-        ufix[i] = value
-    # --- feasible start: simulate (every input as given), then the smallest eps that satisfies every row
     x = np.empty((p + 1, n))
-    _forward(A, B, Qux, Huu, np.ones(p, dtype=np.int64), u, c, x0, p, kff, x, us)
     g = np.empty(m)
-    eps = 0.0
-    worst = -1
-    for l in range(m):
-        acc = row_h[l]
-        for a in range(n):
-            acc += row_coef[l, a] * x[row_stage[l], a]
-        g[l] = acc
-        need = -acc / row_ecr[l]
-        if need > eps:
-            eps = need
-            worst = l
-    for l in range(m):
-        g[l] += row_ecr[l] * eps
+    mu = np.zeros(MAX_ROWS)
     rows = np.empty(MAX_ROWS, dtype=np.int64)
     in_rows = np.zeros(m, dtype=np.bool_)
+    workspace = _workspace(p, n)
     k_rows = 0
-    eps_fixed = True
-    if worst >= 0:
-        rows[0] = worst
-        in_rows[worst] = True
-        k_rows = 1
-        eps_fixed = False
-        g[worst] = 0.0
-    for i in range(p):
-        if fixed[i] != before[i]:
-            factorised = False
-    # --- work arrays
-    qc = q.copy()
-    # the response to one row's multiplier: the same sweep with no offsets, start or fixed
-    # values, and the linear term -a_row on the row's stage alone
-    responses = np.empty((MAX_ROWS, p + 1, n))
-    zero_stages = np.zeros(p)
-    zero_offsets = np.zeros((p, n))
-    zero_state = np.zeros(n)
-    unit_term = np.zeros((p + 1, n))
-    u_work = np.empty(p)
-    s_work = np.empty((p + 1, n))
-    k_work = np.empty(p)
-    M = np.empty((MAX_ROWS, MAX_ROWS))
-    rhs = np.empty(MAX_ROWS)
-    mu = np.zeros(MAX_ROWS)
+    eps = 0.0
+    factorised = False  # P, Qux, Huu hold the factorisation of the current fixed set
+    converged = False
+    if guess_rounds > 0:
+        for l in rows_start[:1]:
+            if 0 <= l < m:
+                rows[0] = l
+                in_rows[l] = True
+                k_rows = 1
+        used, converged, k_rows, eps = _guess(
+            A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0, fixed, rows, in_rows,
+            k_rows, guess_rounds, dual_tolerance, workspace, P, Qux, Huu, ufix, s, kff, xs, us, mu, g)
+        if used > 0:
+            factorised = converged
+            for i in range(p):
+                u_start[i] = us[i]
+        if not converged:
+            for t in range(k_rows):
+                in_rows[rows[t]] = False
+            k_rows = 0
+    if converged:
+        # --- start at the guess's solution, its rows at equality (g = 0 up to rounding)
+        for i in range(p):
+            u[i] = min(max(us[i], lo[i]), hi[i]) if fixed[i] == 0 else (hi[i] if fixed[i] > 0 else lo[i])
+        for i in range(p + 1):
+            for a in range(n):
+                x[i, a] = xs[i, a]
+        _row_values(row_stage, row_coef, row_h, row_ecr, x, eps, g)
+        for t in range(k_rows):
+            g[rows[t]] = 0.0
+        eps_fixed = k_rows == 0
+        if eps_fixed:
+            eps = 0.0
+    else:
+        # --- feasible start: the inputs as given, clipped, then the smallest eps for every row
+        before = fixed.copy()
+        for i in range(p):
+            value = min(max(u_start[i], lo[i]), hi[i])
+            if fixed[i] > 0:
+                value = hi[i]
+            elif fixed[i] < 0:
+                value = lo[i]
+            elif value == hi[i]:
+                fixed[i] = 1
+            elif value == lo[i]:
+                fixed[i] = -1
+            u[i] = value
+        for i in range(p):
+            if fixed[i] != before[i]:
+                factorised = False
+        _forward(A, B, Qux, Huu, np.ones(p, dtype=np.int64), u, c, x0, p, kff, x, us)
+        _row_values(row_stage, row_coef, row_h, row_ecr, x, 0.0, g)
+        eps = 0.0
+        worst = -1
+        for l in range(m):
+            need = -g[l] / row_ecr[l]
+            if need > eps:
+                eps = need
+                worst = l
+        for l in range(m):
+            g[l] += row_ecr[l] * eps
+        eps_fixed = True
+        if worst >= 0:
+            rows[0] = worst
+            in_rows[worst] = True
+            k_rows = 1
+            eps_fixed = False
+            g[worst] = 0.0
     dx = np.empty((p + 1, n))
     du = np.empty(p)
     dg = np.empty(m)
+    gradient = np.empty(p)
     top = 0 if factorised else p
     row_drops = 0
     status = ITERATION_LIMIT
     iterations = 0
+    solved = converged  # xs, us, s, mu: the working set's solution (the guess's), checked first
     for iterations in range(1, iteration_limit + 1):
         if top > 0:
             if not _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
@@ -350,57 +487,15 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
                 break
         top = 0
         # --- equality-constrained solution of the working set
-        for i in range(p):
-            ufix[i] = hi[i] if fixed[i] > 0 else (lo[i] if fixed[i] < 0 else 0.0)
-        for i in range(p + 1):
-            for a in range(n):
-                qc[i, a] = q[i, a]
-        eps_new = 0.0
-        if k_rows > 0:
-            last = 0
-            for t in range(k_rows):
-                last = max(last, row_stage[rows[t]])
-            _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, q, r, x0, last, s, kff, xs, us)
-            for t in range(k_rows):
-                l = rows[t]
-                for a in range(n):
-                    unit_term[row_stage[l], a] = -row_coef[l, a]
-                _sweep(A, B, S, R, P, Qux, Huu, fixed, zero_stages, zero_offsets, unit_term, zero_stages, zero_state,
-                       last, s_work, k_work, responses[t], u_work)
-                for a in range(n):
-                    unit_term[row_stage[l], a] = 0.0
-            # M mu = -g0 with M_tv = a_t' x^v_{j_t} + e_t e_v / rho (eps free): x^v is the
-            # response to mu_v = 1, so M = A_W H^-1 A_W' + e e' / rho is positive definite
-            for t in range(k_rows):
-                l = rows[t]
-                acc = row_h[l]
-                for a in range(n):
-                    acc += row_coef[l, a] * xs[row_stage[l], a]
-                rhs[t] = -acc
-                for v in range(k_rows):
-                    acc = 0.0
-                    for a in range(n):
-                        acc += row_coef[l, a] * responses[v, row_stage[l], a]
-                    if not eps_fixed:
-                        acc += row_ecr[l] * row_ecr[rows[v]] / rho
-                    M[t, v] = acc
-            for t in range(k_rows):
-                for v in range(t):
-                    average = 0.5 * (M[t, v] + M[v, t])
-                    M[t, v] = average
-                    M[v, t] = average
-            solution = _cholesky_solve(M, rhs, k_rows)
-            if solution.shape[0] == 0:
-                status = NUMERICAL_FAILURE
-                break
-            for t in range(k_rows):
-                mu[t] = solution[t]
-                l = rows[t]
-                for a in range(n):
-                    qc[row_stage[l], a] -= mu[t] * row_coef[l, a]
-                if not eps_fixed:
-                    eps_new += mu[t] * row_ecr[l] / rho
-        _sweep(A, B, S, R, P, Qux, Huu, fixed, ufix, c, qc, r, x0, p, s, kff, xs, us)
+        if solved:
+            eps_new = eps
+            solved = False
+        else:
+            eps_new = _eqp(A, B, S, R, P, Qux, Huu, fixed, lo, hi, c, q, r, x0, row_stage, row_coef, row_h, row_ecr,
+                           rho, rows, k_rows, eps_fixed, workspace, ufix, s, kff, xs, us, mu)
+        if not np.isfinite(eps_new):
+            status = NUMERICAL_FAILURE
+            break
         # --- step towards it, as far as the constraints outside the working set allow
         scale = 1.0
         for i in range(p):
@@ -491,7 +586,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
         most_negative = 0.0
         drop_kind = 0
         drop_index = -1
-        gradient = np.empty(p)
         for i in range(p):
             if fixed[i] == 0:
                 continue

@@ -546,9 +546,9 @@ class MPCController:
             self._x[: state.shape[0]] = state
         self._plan: np.ndarray | None = None
         self._last_unconstrained = True
-        # stage-wise warm starts (inputs, fixed set): the committed plan shifted, the last trial
-        self._warm: tuple[np.ndarray, np.ndarray] | None = None
-        self._trial: tuple[np.ndarray, np.ndarray] | None = None
+        # stage-wise warm starts (inputs, fixed set, output rows): the committed plan shifted, the last trial
+        self._warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._trial: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def previous_input(self) -> np.ndarray:
@@ -668,10 +668,10 @@ class MPCController:
         """Warm start: the last trial at this instant, else the committed plan shifted one step."""
         start = self._trial if self._trial is not None else self._warm
         if start is None:
-            start = (np.full(self.horizon, self._u_prev[0]), np.zeros(self.horizon, dtype=np.int64))
+            start = (np.full(self.horizon, self._u_prev[0]), np.zeros(self.horizon, dtype=np.int64), None)
         result = self._stagewise.solve(x, self._u_prev, preview, references, targets, *start)
         if result.success:
-            self._trial = None if commit else (result.inputs[:, 0], result.fixed)
+            self._trial = None if commit else (result.inputs[:, 0], result.fixed, result.rows)
         return result
 
     def _solve_condensed(self, x: np.ndarray, preview: np.ndarray, references: np.ndarray,
@@ -729,7 +729,8 @@ class MPCController:
         self._trial = None
         solved = info._stagewise
         self._warm = None if solved is None else (
-            np.concatenate([solved.inputs[1:, 0], solved.inputs[-1:, 0]]), np.concatenate([solved.fixed[1:], [0]])
+            np.concatenate([solved.inputs[1:, 0], solved.inputs[-1:, 0]]), np.concatenate([solved.fixed[1:], [0]]),
+            self._stagewise.shifted_rows(solved.rows),
         )
         result = info._result
         self._last_unconstrained = info.unconstrained or info.fallback or (

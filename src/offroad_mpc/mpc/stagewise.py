@@ -222,12 +222,23 @@ class StagewiseQP:
         self._row_side = np.array(side, dtype=float)
         self._row_ecr = np.array(softness, dtype=float)
         self._labels = labels
+        # a warm start one step later: the row of (bound, step k, output j) becomes that of step k - 1
+        index = {label: l for l, label in enumerate(labels)}
+        self._row_shift = np.array([index.get((name, k - 1, j), -1) for name, k, j in labels], dtype=np.int64)
+
+    def shifted_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Output rows of a solution, one step later (the rows of its first step leave)."""
+        moved = self._row_shift[np.asarray(rows, dtype=np.int64)]
+        return moved[moved >= 0]
 
     def solve(self, x_full: np.ndarray, u_prev: np.ndarray, preview: np.ndarray, references: np.ndarray,
-              targets: np.ndarray, u_start: np.ndarray, fixed_start: np.ndarray) -> StagewiseResult:
+              targets: np.ndarray, u_start: np.ndarray, fixed_start: np.ndarray,
+              rows_start: np.ndarray | None = None) -> StagewiseResult:
         """Solve for the augmented estimate ``x_full``, previous input, preview v(k)..v(k+p),
-        references r(k+1)..r(k+p), input targets, from the feasible start ``u_start`` (clipped to
-        the bounds) with the inputs ``fixed_start`` (+1 / -1 / 0) held at their bounds."""
+        references r(k+1)..r(k+p), input targets, from the start ``u_start`` (clipped to the
+        bounds) with the inputs ``fixed_start`` (+1 / -1 / 0) held at their bounds and the output
+        rows ``rows_start`` (indices, e.g. :meth:`shifted_rows` of the last solution) guessed
+        active."""
         started = time.perf_counter()
         p, n, nx, ny = self.horizon, self.n, self.nx, self.ny
         c = np.zeros((p, n))
@@ -245,18 +256,21 @@ class StagewiseQP:
         if self.has_uprev:
             x0[nx] = u_prev[0]
 
-        def attempt(start: np.ndarray, fixed: np.ndarray, rounds: int):
+        no_rows = np.zeros(0, dtype=np.int64)
+
+        def attempt(start: np.ndarray, fixed: np.ndarray, rows: np.ndarray, rounds: int):
             return kernel.solve(
                 self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage,
                 self._row_coef, h, self._row_ecr, self._rho, x0, np.array(start, dtype=float),
-                np.asarray(fixed, dtype=np.int64).copy(), self.iteration_limit, self.dual_tolerance, rounds,
+                np.asarray(fixed, dtype=np.int64).copy(), rows, self.iteration_limit, self.dual_tolerance, rounds,
             )
 
-        u, x, slack, fixed, rows, _, code, iterations = attempt(u_start, fixed_start, self.guess_rounds)
+        rows_start = no_rows if rows_start is None else np.asarray(rows_start, dtype=np.int64)
+        u, x, slack, fixed, rows, _, code, iterations = attempt(u_start, fixed_start, rows_start, self.guess_rounds)
         if code != kernel.SOLVED:
             # a second path to the same optimum: cold, one constraint at a time (where the warm
             # start met numerically dependent rows, this one usually does not)
-            retry = attempt(np.zeros(p), np.zeros(p, dtype=np.int64), 0)
+            retry = attempt(np.zeros(p), np.zeros(p, dtype=np.int64), no_rows, 0)
             if retry[6] == kernel.SOLVED:
                 u, x, slack, fixed, rows, _, code, more = retry
                 iterations += more
