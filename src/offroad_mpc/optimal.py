@@ -174,6 +174,7 @@ class SpatialPlanner:
         self.speeds = speeds[speeds <= speed_limit_mps + 1e-12]
         self.minimum_speed = minimum_speed_mps
         self._tables: dict[float, tuple] = {}
+        self._stacks: dict[bytes, tuple] = {}
 
     def table(self, slope: float) -> tuple:
         key = round(float(slope), 12)
@@ -185,28 +186,44 @@ class SpatialPlanner:
             self._tables[key] = tables
         return self._tables[key]
 
+    def _window(self, slopes: np.ndarray) -> tuple[tuple, np.ndarray]:
+        """The stacked tables of a window's distinct slopes (cached: a receding window meets the
+        same few sets of slopes again and again) and each step's table index."""
+        distinct, which = np.unique(np.asarray(slopes, dtype=float), return_inverse=True)
+        signature = distinct.tobytes()
+        stacked = self._stacks.get(signature)
+        if stacked is None:
+            tables = [self.table(float(slope)) for slope in distinct]
+            stacked = (*_stacked(tables), np.ascontiguousarray([t[2] for t in tables]))
+            self._stacks[signature] = stacked
+        return stacked, which.astype(np.int64).ravel()
+
     def plan(self, slopes: np.ndarray, start_index: int, multiplier: float = 0.0, terminal: np.ndarray | None = None):
         """Optimal speed indices along the window from ``start_index`` (None if nothing is admissible)."""
         steps = len(slopes)
         value = np.zeros(len(self.speeds)) if terminal is None else np.array(terminal, dtype=float)
         policy = np.zeros((steps, len(self.speeds)), dtype=np.int32)
-        distinct: dict[int, int] = {}
-        tables = []
-        which = np.empty(steps, dtype=np.int64)
-        for j, slope in enumerate(slopes):
-            table = self.table(slope)
-            if id(table) not in distinct:
-                distinct[id(table)] = len(tables)
-                tables.append(table)
-            which[j] = distinct[id(table)]
-        value = _backward(*_stacked(tables), which, float(multiplier), value, policy)
+        stacked, which = self._window(slopes)
+        value = _backward(*stacked[:4], which, float(multiplier), value, policy)
         if not np.isfinite(value[start_index]):
             return None
-        index = np.zeros(steps + 1, dtype=int)
-        index[0] = start_index
-        for j in range(steps):
-            index[j + 1] = policy[j, index[j]]
-        return index
+        return _follow(policy, start_index)
+
+    def voltages(self, slopes: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """Armature voltage of each step of a plan (``index`` from :meth:`plan` on ``slopes``) [V]."""
+        stacked, which = self._window(slopes)
+        return stacked[4][which, index[:-1], index[1:]]
+
+
+@njit(cache=True)
+def _follow(policy, start_index):
+    """Speed indices from ``start_index`` along a DP policy (steps + 1 values)."""
+    steps = policy.shape[0]
+    index = np.empty(steps + 1, dtype=np.int64)
+    index[0] = start_index
+    for j in range(steps):
+        index[j + 1] = policy[j, index[j]]
+    return index
 
 
 def optimal_crossing(

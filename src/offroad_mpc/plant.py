@@ -21,6 +21,7 @@ time they spend at a limit.
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 from typing import Literal
 
@@ -228,7 +229,7 @@ class Plant:
         float
             Time spent at a converter limit [s].
         """
-        if not np.isfinite(command):
+        if not math.isfinite(command):
             raise ValueError(f"converter command must be finite, got {command!r}")
         mode = _kernel.MODE_VOLTAGE if converter is Converter.VOLTAGE else _kernel.MODE_CURRENT
         return _kernel.advance(

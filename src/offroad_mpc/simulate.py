@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -91,7 +92,7 @@ def simulate(
             ground_speed_mps=float(state[1]) * ratio,
         )
         value = controller.step(measurement, preview)
-        if not np.isfinite(value):
+        if not math.isfinite(value):
             raise ControllerError(f"{controller.name} returned a non-finite command {value!r} at t = {time_s:g} s")
         row = 1 + k * substeps
         plant.advance(state, time_s, controller.manipulated_variable, float(value), substeps, log, row, energies)

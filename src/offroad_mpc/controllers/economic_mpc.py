@@ -122,7 +122,7 @@ class EconomicMPC(Controller):
         if index is None:
             self.infeasible_replans += 1
             return  # keep the previous plan (or the fallback below)
-        voltages = np.array([planner.table(slopes[j])[2][index[j], index[j + 1]] for j in range(steps)])
+        voltages = planner.voltages(slopes, index)
         self._plan_positions = positions
         self._plan_speeds = planner.speeds[index]
         self._plan_voltages = voltages

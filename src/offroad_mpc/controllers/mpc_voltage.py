@@ -25,9 +25,11 @@ present load over the horizon.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from offroad_mpc.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.errors import InputError
@@ -44,12 +46,36 @@ def static_load_torque(params: RobotParams, slope_rad: np.ndarray, motor_speed_r
     gearbox efficiency applies by the planned power flow, as in :mod:`offroad_mpc.plant`.
     """
     p = params
-    direction = np.where(motor_speed_rad_s >= 0, 1.0, -1.0)
-    wheel = p.weight_N * p.wheel_radius_m / p.motor_count * (
-        p.rolling_resistance * np.cos(slope_rad) * direction + np.sin(slope_rad)
-    )
-    driving = wheel * direction >= 0
-    return np.where(driving, wheel / (p.gear_ratio * p.gearbox_efficiency), wheel * p.gearbox_efficiency / p.gear_ratio)
+    slopes, speeds = np.broadcast_arrays(np.asarray(slope_rad, dtype=float), np.asarray(motor_speed_rad_s, dtype=float))
+    out = np.empty(slopes.shape)
+    _load_torques(np.ascontiguousarray(slopes).ravel(), np.ascontiguousarray(speeds).ravel(),
+                  p.weight_N * p.wheel_radius_m / p.motor_count, p.rolling_resistance, p.gear_ratio,
+                  p.gearbox_efficiency, out.reshape(-1))
+    return out  # TerrainLoadPreview calls the kernel directly (once or twice per control period)
+
+
+@njit(cache=True)
+def _load_torques(slopes, speeds, wheel_scale, rolling, gear_ratio, efficiency, out):
+    """Body of :func:`static_load_torque` on flat arrays."""
+    previous = np.nan
+    cosine, sine = 1.0, 0.0
+    for k in range(slopes.shape[0]):
+        if slopes[k] != previous:  # the slope is piecewise constant along a plan: few evaluations
+            previous = slopes[k]
+            cosine, sine = math.cos(previous), math.sin(previous)
+        direction = 1.0 if speeds[k] >= 0 else -1.0
+        wheel = wheel_scale * (rolling * cosine * direction + sine)
+        out[k] = wheel / (gear_ratio * efficiency) if wheel * direction >= 0 else wheel * efficiency / gear_ratio
+
+
+@njit(cache=True)
+def _plan_positions(position_m, motor_speeds, ratio, period_s, out):
+    """Trapezoidal integral of the planned speeds: positions at k .. k+p [m]."""
+    out[0] = position_m
+    travelled = 0.0
+    for k in range(motor_speeds.shape[0] - 1):
+        travelled += 0.5 * (motor_speeds[k + 1] + motor_speeds[k]) * ratio * period_s
+        out[k + 1] = position_m + travelled
 
 
 def level_road_current(params: RobotParams) -> float:
@@ -66,11 +92,16 @@ class TerrainLoadPreview:
         self.params = params
         self.period_s = period_s
         self.ratio = params.wheel_radius_m / params.gear_ratio
+        p = params
+        self._load_terms = (p.weight_N * p.wheel_radius_m / p.motor_count, p.rolling_resistance, p.gear_ratio,
+                            p.gearbox_efficiency)
 
     def positions(self, position_m: float, motor_speeds: np.ndarray) -> np.ndarray:
         """Positions at the sample instants k..k+p of a plan of motor speeds w(k)..w(k+p)."""
-        increments = 0.5 * (motor_speeds[1:] + motor_speeds[:-1]) * self.ratio * self.period_s
-        return position_m + np.concatenate([[0.0], np.cumsum(increments)])
+        speeds = np.ascontiguousarray(motor_speeds, dtype=float)
+        out = np.empty(speeds.shape[0])
+        _plan_positions(float(position_m), speeds, self.ratio, self.period_s, out)
+        return out
 
     def loads(self, measurement: Measurement, preview: Preview, motor_speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """T_mech at k..k+p and the positions they were looked up at."""
@@ -80,7 +111,10 @@ class TerrainLoadPreview:
             slopes = preview.slope_at_times(times)
         else:
             slopes = preview.slope_at_positions(positions)
-        return static_load_torque(self.params, slopes, motor_speeds), positions
+        loads = np.empty(positions.shape[0])
+        _load_torques(np.ascontiguousarray(slopes, dtype=float), np.ascontiguousarray(motor_speeds, dtype=float),
+                      *self._load_terms, loads)
+        return loads, positions
 
 
 @dataclass(frozen=True)

@@ -299,18 +299,20 @@ def _row_values(row_stage, row_coef, row_h, row_ecr, x, eps, g):
 @njit(cache=True)
 def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0, fixed, rows, in_rows,
            k_rows, rounds, dual_tolerance, workspace, P, Qux, Huu, ufix, s, kff, xs, us, mu, g):
-    """Primal-dual active-set rounds on the input bounds and one output row.
+    """Primal-dual active-set rounds on the input bounds and one or two output rows.
 
     Each round solves the equality-constrained problem of the current set and then changes it at
     once: free inputs beyond a bound are fixed there, fixed inputs with a wrong-signed multiplier
     are freed (Hintermueller, Ito & Kunisch 2002). When the preview changes where the input
     saturates, this moves dozens of bounds per round where the primal active set moves one per
-    iteration. The rows share one slack, so the binding one is the most violated: the round's row
-    (starting from the previous solution's) leaves if its multiplier is negative and is replaced by
-    the most violated row outside. Holding several rows at equality at once (plain PDAS on the
-    rows) forces the slack up to meet them all and cycles; at the optimum of the crossing one row
-    binds (in the stall of thesis MPC-V at 18 s, 1198 of 1537 solves; none in 337; two in 2). The
-    rounds only choose the start of the exact method, so they may stop unconverged.
+    iteration. The rows share one slack, so the binding one is the most violated. Rows with a
+    negative multiplier leave; once the bounds have settled, the most violated row outside
+    replaces the newest row in the set (the first comes from the previous solution), or joins it
+    if it was in the set before (two binding rows would otherwise take turns). Plain PDAS on the
+    rows (every violated row in at once) forces the slack up to meet them all and cycles; at the
+    optimum one row binds, at times two (MPC-V at 18 s in the stall on the -30/13 ditch: one in
+    1198 of 1537 solves, none in 337, two in 2; at 16 s on -39/13 two in 168 of 1546). The rounds
+    only choose the start of the exact method, so they may stop unconverged.
 
     Returns (rounds used or -1 on failure, converged, k_rows, eps). Converged: the last round
     changed nothing, so the set's solution (xs, us, eps, mu) satisfies every optimality condition
@@ -318,6 +320,7 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
     """
     p = B.shape[0]
     m = row_stage.shape[0]
+    has_left = np.zeros(m, dtype=np.bool_)
     top = p
     eps = 0.0
     for used in range(1, rounds + 1):
@@ -345,23 +348,52 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
                     fixed[i] = 0
                     top = i + 1
         changed = top > 0
-        if k_rows > 0 and mu[0] / max(1.0, abs(mu[0])) < -dual_tolerance:
-            in_rows[rows[0]] = False
-            k_rows = 0
-            changed = True
+        largest_rows = 1.0
+        for t in range(k_rows):
+            largest_rows = max(largest_rows, abs(mu[t]))
+        kept = 0
+        for t in range(k_rows):
+            if mu[t] / largest_rows < -dual_tolerance:
+                in_rows[rows[t]] = False
+                has_left[rows[t]] = True
+                changed = True
+            else:
+                rows[kept] = rows[t]
+                mu[kept] = mu[t]
+                kept += 1
+        k_rows = kept
         _row_values(row_stage, row_coef, row_h, row_ecr, xs, eps, g)
+        # a row the solution misses was dependent on the others (its Schur pivot skipped; the
+        # exact method only meets consistent ones): it leaves
+        kept = 0
+        for t in range(k_rows):
+            if g[rows[t]] < -1e-9 * (1.0 + abs(row_h[rows[t]])):
+                in_rows[rows[t]] = False
+                has_left[rows[t]] = True
+                changed = True
+            else:
+                rows[kept] = rows[t]
+                mu[kept] = mu[t]
+                kept += 1
+        k_rows = kept
         worst = -1
         need = 0.0
         for l in range(m):
             if not in_rows[l] and g[l] < -1e-9 * (1.0 + abs(row_h[l])) and -g[l] / row_ecr[l] > need:
                 need = -g[l] / row_ecr[l]
                 worst = l
-        if worst >= 0:
-            if k_rows > 0:
-                in_rows[rows[0]] = False
-            rows[0] = worst
-            in_rows[worst] = True
-            k_rows = 1
+        if worst >= 0 and top == 0:
+            # once the bounds have settled for the rows in the set: the most violated row replaces
+            # the newest one; a row that comes back joins the one in the set instead (two rows
+            # bind and would take turns for ever)
+            if k_rows > 1 or (k_rows == 1 and not has_left[worst]):
+                in_rows[rows[k_rows - 1]] = False
+                has_left[rows[k_rows - 1]] = True
+                k_rows -= 1
+            if k_rows < MAX_ROWS:
+                rows[k_rows] = worst
+                in_rows[worst] = True
+                k_rows += 1
             changed = True
         if not changed:
             return used, True, k_rows, eps

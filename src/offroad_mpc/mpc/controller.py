@@ -25,6 +25,7 @@ previous plan, clipped to the hard bounds, and says so.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -45,22 +46,31 @@ DEFAULT_ECR_WEIGHT = 1e5
 
 def per_step(value: Any, steps: int, signals: int, name: str, allow_infinite: bool = False) -> np.ndarray:
     """Broadcast a scalar, a per-signal vector or a per-step array to ``(steps, signals)``."""
+    if type(value) is float or type(value) is int:  # the common case, once per step: no array checks
+        number = float(value)
+        if number != number or (not allow_infinite and not math.isfinite(number)):
+            raise InputError(f"{name}: values must be finite numbers")
+        return np.full((steps, signals), number)
     array = np.asarray(value, dtype=float)
     if array.ndim == 0:
-        array = np.full((1, signals), float(array))
+        array = array.reshape(1, 1).repeat(signals, axis=1)
     elif array.ndim == 1:
         if array.shape[0] != signals:
             raise InputError(f"{name}: expected {signals} value(s) per step, got {array.shape[0]}")
         array = array[None, :]
     elif array.ndim != 2 or array.shape[1] != signals:
         raise InputError(f"{name}: expected shape (steps, {signals}), got {array.shape}")
-    if array.shape[0] > steps:
-        raise InputError(f"{name}: {array.shape[0]} rows exceed the horizon {steps}")
-    if np.any(np.isnan(array)) or (not allow_infinite and not np.all(np.isfinite(array))):
+    rows = array.shape[0]
+    if rows > steps:
+        raise InputError(f"{name}: {rows} rows exceed the horizon {steps}")
+    if np.isnan(array).any() if allow_infinite else not np.isfinite(array).all():
         raise InputError(f"{name}: values must be finite numbers")
-    if array.shape[0] < steps:
-        array = np.vstack([array, np.repeat(array[-1:], steps - array.shape[0], axis=0)])
-    return array
+    if rows == steps:
+        return array
+    out = np.empty((steps, signals))
+    out[:rows] = array
+    out[rows:] = array[-1]
+    return out
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ bounds, soft output bounds (ECR > 0).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -49,7 +50,7 @@ class StagewiseResult:
     @property
     def constrained(self) -> bool:
         """Whether any bound is active (else the solution is the unconstrained one)."""
-        return bool(len(self.rows)) or bool(np.any(self.fixed))
+        return len(self.rows) > 0 or bool(self.fixed.any())
 
     @property
     def active(self) -> list[tuple[str, int, int]]:
@@ -102,8 +103,10 @@ def _two_products(M, a, N, b, row):
 
 
 @njit(cache=True)
-def _offsets(x_autonomous, preview, A_xd, A_dd, B_vx, B_vd, C_d, D_v, c, offsets, d_traj):
-    """Disturbance-state trajectory, dynamics offsets c_k and output offsets of y(k+1)..y(k+p)."""
+def _problem(x_autonomous, preview, references, A_xd, A_dd, B_vx, B_vd, C_d, D_v, C_x, q_y, row_stage, row_output,
+             row_side, row_constant, c, offsets, d_traj, q, h):
+    """The step's data: disturbance-state trajectory, dynamics offsets c_k, output offsets of
+    y(k+1)..y(k+p), the linear state terms q and the row constants h."""
     p = c.shape[0]
     d_traj[0] = x_autonomous
     c[:] = 0.0
@@ -114,6 +117,27 @@ def _offsets(x_autonomous, preview, A_xd, A_dd, B_vx, B_vd, C_d, D_v, c, offsets
             c[k, i] = _two_products(A_xd[k], d_traj[k], B_vx[k], preview[k], i)
         for i in range(offsets.shape[1]):
             offsets[k, i] = _two_products(C_d[k], d_traj[k + 1], D_v[k], preview[k + 1], i)
+    # half form: q_{k+1} = 2 C_x' W_y (offset - reference), h = side * offset + constant
+    q[:] = 0.0
+    for k in range(p):
+        for i in range(C_x.shape[2]):
+            acc = 0.0
+            for j in range(C_x.shape[1]):
+                acc += C_x[k, j, i] * (q_y[k, j] * (offsets[k, j] - references[k, j]))
+            q[k + 1, i] = 2.0 * acc
+    for l in range(row_stage.shape[0]):
+        h[l] = row_side[l] * offsets[row_stage[l] - 1, row_output[l]] + row_constant[l]
+
+
+@njit(cache=True)
+def _outputs(C_x, x, offsets, out):
+    """y(k+1)..y(k+p) of the driven-state trajectory x (stages 0..p)."""
+    for k in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            acc = 0.0
+            for i in range(C_x.shape[2]):
+                acc += C_x[k, j, i] * x[k + 1, i]
+            out[k, j] = acc + offsets[k, j]
 
 
 class StagewiseQP:
@@ -241,16 +265,16 @@ class StagewiseQP:
         active."""
         started = time.perf_counter()
         p, n, nx, ny = self.horizon, self.n, self.nx, self.ny
-        c = np.zeros((p, n))
+        c = np.empty((p, n))
         offsets = np.empty((p, ny))
         d_traj = np.empty((p + 1, len(self.autonomous)))
-        preview = np.ascontiguousarray(preview, dtype=float).reshape(p + 1, self.nv)
-        _offsets(np.ascontiguousarray(x_full[self.autonomous]), preview, self._A_xd, self._A_dd, self._B_vx, self._B_vd,
-                 self._C_d, self._D_v, c, offsets, d_traj)
-        q = np.zeros((p + 1, n))
-        q[1:, :nx] = 2.0 * np.einsum("kji,kj->ki", self._C_x, self._q_y * (offsets - references))
+        q = np.empty((p + 1, n))
+        h = np.empty(len(self._row_stage))
+        _problem(np.ascontiguousarray(x_full[self.autonomous]), np.ascontiguousarray(preview, dtype=float).reshape(p + 1, self.nv),
+                 np.ascontiguousarray(references, dtype=float), self._A_xd, self._A_dd, self._B_vx, self._B_vd,
+                 self._C_d, self._D_v, self._C_x, self._q_y, self._row_stage, self._row_output, self._row_side,
+                 self._row_constant, c, offsets, d_traj, q, h)
         r = -2.0 * self._q_u * targets[:, 0]
-        h = self._row_side * offsets[self._row_stage - 1, self._row_output] + self._row_constant
         x0 = np.zeros(n)
         x0[:nx] = x_full[self.driven]
         if self.has_uprev:
@@ -274,11 +298,12 @@ class StagewiseQP:
             if retry[6] == kernel.SOLVED:
                 u, x, slack, fixed, rows, _, code, more = retry
                 iterations += more
-        success = code == kernel.SOLVED and bool(np.all(np.isfinite(u)))
+        success = code == kernel.SOLVED and math.isfinite(u.sum())
         states = np.empty((p + 1, self.augmented_states))
         states[:, self.driven] = x[:, :nx]
         states[:, self.autonomous] = d_traj
-        outputs = np.einsum("kij,kj->ki", self._C_x, x[1:, :nx]) + offsets
+        outputs = np.empty((p, ny))
+        _outputs(self._C_x, x, offsets, outputs)
         return StagewiseResult(
             inputs=u[:, None], states=states, outputs=outputs, slack=float(slack), status=STATUS[int(code)],
             success=success, iterations=int(iterations), solve_time_s=time.perf_counter() - started, fixed=fixed,
