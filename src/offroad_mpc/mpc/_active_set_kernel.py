@@ -351,28 +351,18 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
         largest_rows = 1.0
         for t in range(k_rows):
             largest_rows = max(largest_rows, abs(mu[t]))
-        kept = 0
-        for t in range(k_rows):
-            if mu[t] / largest_rows < -dual_tolerance:
-                in_rows[rows[t]] = False
-                has_left[rows[t]] = True
-                changed = True
-            else:
-                rows[kept] = rows[t]
-                mu[kept] = mu[t]
-                kept += 1
-        k_rows = kept
         _row_values(row_stage, row_coef, row_h, row_ecr, xs, eps, g)
-        # a row the solution misses was dependent on the others (its Schur pivot skipped; the
-        # exact method only meets consistent ones): it leaves
+        # rows with a negative multiplier leave, and so does a row the solution misses: it was
+        # dependent on the others (its Schur pivot skipped; the exact method only meets consistent ones)
         kept = 0
         for t in range(k_rows):
-            if g[rows[t]] < -1e-9 * (1.0 + abs(row_h[rows[t]])):
-                in_rows[rows[t]] = False
-                has_left[rows[t]] = True
+            l = rows[t]
+            if mu[t] / largest_rows < -dual_tolerance or g[l] < -1e-9 * (1.0 + abs(row_h[l])):
+                in_rows[l] = False
+                has_left[l] = True
                 changed = True
             else:
-                rows[kept] = rows[t]
+                rows[kept] = l
                 mu[kept] = mu[t]
                 kept += 1
         k_rows = kept
