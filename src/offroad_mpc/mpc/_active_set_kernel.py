@@ -32,6 +32,8 @@ NUMERICAL_FAILURE = 2
 TOO_MANY_ROWS = 3
 CYCLING = 4
 MAX_ROWS = 48
+INVALID = 2
+"""Marks a fixed set that no factorisation matches (no input is fixed at 2)."""
 MAX_ROW_DROPS = 40
 """Output rows dropped from the working set before the solve is declared cycling: rows that are
 numerically dependent (an arc of the state constraint with few free inputs) can be added and
@@ -75,6 +77,26 @@ def _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
         Huu[i] = huu
         if fixed[i] == 0 and not huu > 0.0:
             return False
+    return True
+
+
+@njit(cache=True)
+def _refactorise(A, B, Q, S, R, fixed, factored, P, Qux, Huu):
+    """Make P, Qux, Huu (the factorisation of the fixed set ``factored``) that of ``fixed``.
+
+    Stage i of the recursion depends on the fixed set from i on only, so the stages below the
+    last difference are redone. False if not convex (``factored`` is then marked invalid).
+    """
+    top = fixed.shape[0]
+    while top > 0 and fixed[top - 1] == factored[top - 1]:
+        top -= 1
+    if top == 0:
+        return True
+    if not _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
+        factored[:] = INVALID
+        return False
+    for i in range(top):
+        factored[i] = fixed[i]
     return True
 
 
@@ -298,7 +320,7 @@ def _row_values(row_stage, row_coef, row_h, row_ecr, x, eps, g):
 
 @njit(cache=True)
 def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0, fixed, rows, in_rows,
-           k_rows, rounds, dual_tolerance, workspace, P, Qux, Huu, ufix, s, kff, xs, us, mu, g):
+           k_rows, rounds, dual_tolerance, workspace, P, Qux, Huu, factored, ufix, s, kff, xs, us, mu, g):
     """Primal-dual active-set rounds on the input bounds and one or two output rows.
 
     Each round solves the equality-constrained problem of the current set and then changes it at
@@ -321,10 +343,9 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
     p = B.shape[0]
     m = row_stage.shape[0]
     has_left = np.zeros(m, dtype=np.bool_)
-    top = p
     eps = 0.0
     for used in range(1, rounds + 1):
-        if top > 0 and not _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
+        if not _refactorise(A, B, Q, S, R, fixed, factored, P, Qux, Huu):
             return -1, False, k_rows, 0.0
         eps = _eqp(A, B, S, R, P, Qux, Huu, fixed, lo, hi, c, q, r, x0, row_stage, row_coef, row_h, row_ecr, rho,
                    rows, k_rows, False, workspace, ufix, s, kff, xs, us, mu)
@@ -391,9 +412,13 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
 
 
 @njit(cache=True)
-def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0,
+def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0, P, Qux, Huu, factored,
           u_start, fixed_start, rows_start, iteration_limit, dual_tolerance, guess_rounds):
     """Solve the QP from the start ``u_start`` with the inputs ``fixed_start`` at their bounds.
+
+    ``P`` (p+1, n, n; P[p] = Q[p]), ``Qux``, ``Huu`` hold the Riccati factorisation of the fixed set
+    ``factored`` (kept between solves of the same matrices: only the stages below the last
+    difference to the new fixed set are redone) and are left holding that of ``factored`` again.
 
     ``guess_rounds`` > 0 first revises the fixed set and the binding output row (the first of
     ``rows_start``) by :func:`_guess`; when it converges the exact method starts at its solution
@@ -408,12 +433,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     fixed = fixed_start.copy()
     u = np.empty(p)
     ufix = np.zeros(p)
-    P = np.empty((p + 1, n, n))
-    for a in range(n):
-        for b in range(n):
-            P[p, a, b] = Q[p, a, b]
-    Qux = np.empty((p, n))
-    Huu = np.empty(p)
     s = np.empty((p + 1, n))
     kff = np.empty(p)
     xs = np.empty((p + 1, n))
@@ -426,7 +445,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     workspace = _workspace(p, n)
     k_rows = 0
     eps = 0.0
-    factorised = False  # P, Qux, Huu hold the factorisation of the current fixed set
     converged = False
     if guess_rounds > 0:
         for l in rows_start[:1]:
@@ -436,9 +454,8 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
                 k_rows = 1
         used, converged, k_rows, eps = _guess(
             A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0, fixed, rows, in_rows,
-            k_rows, guess_rounds, dual_tolerance, workspace, P, Qux, Huu, ufix, s, kff, xs, us, mu, g)
+            k_rows, guess_rounds, dual_tolerance, workspace, P, Qux, Huu, factored, ufix, s, kff, xs, us, mu, g)
         if used > 0:
-            factorised = converged
             for i in range(p):
                 u_start[i] = us[i]
         if not converged:
@@ -460,7 +477,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
             eps = 0.0
     else:
         # --- feasible start: the inputs as given, clipped, then the smallest eps for every row
-        before = fixed.copy()
         for i in range(p):
             value = min(max(u_start[i], lo[i]), hi[i])
             if fixed[i] > 0:
@@ -472,9 +488,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
             elif value == lo[i]:
                 fixed[i] = -1
             u[i] = value
-        for i in range(p):
-            if fixed[i] != before[i]:
-                factorised = False
         _forward(A, B, Qux, Huu, np.ones(p, dtype=np.int64), u, c, x0, p, kff, x, us)
         _row_values(row_stage, row_coef, row_h, row_ecr, x, 0.0, g)
         eps = 0.0
@@ -497,17 +510,14 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     du = np.empty(p)
     dg = np.empty(m)
     gradient = np.empty(p)
-    top = 0 if factorised else p
     row_drops = 0
     status = ITERATION_LIMIT
     iterations = 0
     solved = converged  # xs, us, s, mu: the working set's solution (the guess's), checked first
     for iterations in range(1, iteration_limit + 1):
-        if top > 0:
-            if not _factorise(A, B, Q, S, R, fixed, top, P, Qux, Huu):
-                status = NUMERICAL_FAILURE
-                break
-        top = 0
+        if not _refactorise(A, B, Q, S, R, fixed, factored, P, Qux, Huu):
+            status = NUMERICAL_FAILURE
+            break
         # --- equality-constrained solution of the working set
         if solved:
             eps_new = eps
@@ -580,7 +590,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
         if block_kind == 1:
             fixed[block_index] = 1 if du[block_index] > 0 else -1
             u[block_index] = hi[block_index] if fixed[block_index] > 0 else lo[block_index]
-            top = block_index + 1
             continue
         if block_kind == 2:
             if k_rows == MAX_ROWS:
@@ -640,7 +649,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
             break
         if drop_kind == 1:
             fixed[drop_index] = 0
-            top = drop_index + 1
         elif drop_kind == 2:
             row_drops += 1
             if row_drops > MAX_ROW_DROPS:

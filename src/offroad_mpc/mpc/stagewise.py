@@ -211,14 +211,16 @@ class StagewiseQP:
         self._lo = np.ascontiguousarray(bounds["u_min"][:, 0], dtype=float)
         self._hi = np.ascontiguousarray(bounds["u_max"][:, 0], dtype=float)
         self._build_rows(bounds, ecr)
-        ok = kernel._factorise(self._A, self._B, self._Q, self._S, self._R, np.zeros(p, dtype=np.int64), p,
-                               self._fresh_P(), np.empty((p, n)), np.empty(p))
-        self.convex = bool(ok)
-
-    def _fresh_P(self) -> np.ndarray:
-        P = np.empty((self.horizon + 1, self.n, self.n))
-        P[-1] = self._Q[-1]
-        return P
+        # the Riccati factorisation of the last solve's fixed set, reused by the next (stages
+        # below the last difference are redone): every input free to start with
+        self._P = np.empty((p + 1, n, n))
+        self._P[-1] = Q[-1]
+        self._Qux, self._Huu = np.empty((p, n)), np.empty(p)
+        self._factored = np.zeros(p, dtype=np.int64)
+        self.convex = bool(kernel._factorise(self._A, self._B, self._Q, self._S, self._R, self._factored, p, self._P,
+                                             self._Qux, self._Huu))
+        if not self.convex:
+            self._factored[:] = kernel.INVALID
 
     def _build_rows(self, bounds: dict[str, np.ndarray], ecr: dict[str, np.ndarray]) -> None:
         """Soft output rows g = a' x_{k+1} + h + e eps >= 0, with h = side * offset + constant."""
@@ -285,7 +287,8 @@ class StagewiseQP:
         def attempt(start: np.ndarray, fixed: np.ndarray, rows: np.ndarray, rounds: int):
             return kernel.solve(
                 self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage,
-                self._row_coef, h, self._row_ecr, self._rho, x0, np.array(start, dtype=float),
+                self._row_coef, h, self._row_ecr, self._rho, x0, self._P, self._Qux, self._Huu, self._factored,
+                np.array(start, dtype=float),
                 np.asarray(fixed, dtype=np.int64).copy(), rows, self.iteration_limit, self.dual_tolerance, rounds,
             )
 
