@@ -165,15 +165,16 @@ def _longest_run(mask: np.ndarray, time_s: np.ndarray) -> float:
     return float(np.max(time_s[ends] - time_s[starts]))
 
 
-def summarize(trajectory: Trajectory, settings: MetricSettings = MetricSettings()) -> dict[str, Any]:
-    """The ``summary.json`` record of one run.
+def summarize(trajectory: Trajectory, settings: MetricSettings = MetricSettings(),
+              sig: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """The ``summary.json`` record of one run (``sig``: its :func:`signals`, if already computed).
 
     Energies are for all motors together; window quantities over ``[0, window_s]``; the
     ``_to_cross`` energies from the start to the finish line (``None`` if it was not crossed).
     """
     plant = trajectory.plant
     p = plant.params
-    sig = signals(trajectory)
+    sig = signals(trajectory) if sig is None else sig
     t = sig["time_s"]
     window_end = int(np.searchsorted(t, settings.window_s + 1e-12, side="right") - 1)
     window = slice(0, window_end + 1)

@@ -57,7 +57,8 @@ def run_scheme(
             settings["file"] = str(Path(scenario.base_directory) / file)  # relative to the scenario file
     controller = build_controller(scheme, scenario.robot, settings)
     trajectory = simulate(scenario.build_plant(road), controller, scenario.simulation.duration_s, progress)
-    return RunResult(scheme, trajectory, signals(trajectory), summarize(trajectory, metric_settings(scenario)))
+    sig = signals(trajectory)
+    return RunResult(scheme, trajectory, sig, summarize(trajectory, metric_settings(scenario), sig))
 
 
 def run_schemes(

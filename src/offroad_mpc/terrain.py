@@ -93,6 +93,11 @@ class Terrain:
         slope = self._padded_slopes[np.searchsorted(self.edges_m, position, side="right")]
         return float(slope) if slope.ndim == 0 else slope
 
+    def slope_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(edges, table)`` with ``slope_at(x) = table[searchsorted(edges, x, side="right")]``
+        (read-only; for compiled lookups)."""
+        return self.edges_m, self._padded_slopes
+
     def elevation_at(self, position_m: np.ndarray | float) -> np.ndarray | float:
         """Elevation z(x) [m] relative to the start, continuous, level outside the profile."""
         position = np.clip(np.asarray(position_m, dtype=float), 0.0, self.finish_m)

@@ -69,6 +69,17 @@ def _load_torques(slopes, speeds, wheel_scale, rolling, gear_ratio, efficiency, 
 
 
 @njit(cache=True)
+def _plan_loads(position_m, motor_speeds, ratio, period_s, edges, slope_table, wheel_scale, rolling, gear_ratio,
+                efficiency, positions, loads):
+    """Positions of a plan and the loads at them, the slope from ``Terrain.slope_table``."""
+    _plan_positions(position_m, motor_speeds, ratio, period_s, positions)
+    slopes = np.empty(positions.shape[0])
+    for k in range(positions.shape[0]):
+        slopes[k] = slope_table[np.searchsorted(edges, positions[k], side="right")]
+    _load_torques(slopes, motor_speeds, wheel_scale, rolling, gear_ratio, efficiency, loads)
+
+
+@njit(cache=True)
 def _plan_positions(position_m, motor_speeds, ratio, period_s, out):
     """Trapezoidal integral of the planned speeds: positions at k .. k+p [m]."""
     out[0] = position_m
@@ -105,15 +116,18 @@ class TerrainLoadPreview:
 
     def loads(self, measurement: Measurement, preview: Preview, motor_speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """T_mech at k..k+p and the positions they were looked up at."""
-        positions = self.positions(measurement.position_m, motor_speeds)
+        speeds = np.ascontiguousarray(motor_speeds, dtype=float)
+        positions = np.empty(speeds.shape[0])
+        loads = np.empty(speeds.shape[0])
         if preview.road_indexing == "time":
-            times = measurement.time_s + self.period_s * np.arange(len(motor_speeds))
-            slopes = preview.slope_at_times(times)
-        else:
-            slopes = preview.slope_at_positions(positions)
-        loads = np.empty(positions.shape[0])
-        _load_torques(np.ascontiguousarray(slopes, dtype=float), np.ascontiguousarray(motor_speeds, dtype=float),
-                      *self._load_terms, loads)
+            _plan_positions(float(measurement.position_m), speeds, self.ratio, self.period_s, positions)
+            times = measurement.time_s + self.period_s * np.arange(len(speeds))
+            slopes = np.ascontiguousarray(preview.slope_at_times(times), dtype=float)
+            _load_torques(slopes, speeds, *self._load_terms, loads)
+        else:  # the map lookup, in the same compiled pass (twice per control period on p + 1 points)
+            edges, table = preview.terrain.slope_table()
+            _plan_loads(float(measurement.position_m), speeds, self.ratio, self.period_s, edges, table, *self._load_terms,
+                        positions, loads)
         return loads, positions
 
 
@@ -235,7 +249,7 @@ class PreviewMPC(Controller):
             # longer changes. Only the first move is applied, and plans that differ only in when
             # they meet a slope edge far ahead can alternate for ever (a 2-cycle) with the same
             # first move: the far future of the plan is re-planned at every step anyway.
-            if np.max(np.abs(planned_loads - loads)) <= 1e-12 or (
+            if np.abs(planned_loads - loads).max() <= 1e-12 or (
                 previous_move is not None and abs(float(trial.move[0]) - previous_move) <= self.move_tolerance
             ):
                 converged = True

@@ -269,6 +269,8 @@ class MPCController:
             if np.any(w < 0):
                 raise InputError(f"weights.{name} must be >= 0")
         self._setup_estimation(estimator, output_disturbance, noise or {})
+        self._C_measured = self.dist.C_measured  # the estimator's output map, once per step
+        self._D_md_measured = self.dist.D_md[self.dist.measured]
         self._check_structure()
         self._setup_constraints()
         self._E, self._starts = blocking_matrix(p, self.blocks, nu)
@@ -615,8 +617,7 @@ class MPCController:
             if self.estimator_gain is None:
                 raise InputError("estimator='none': pass state= every step")
             y = per_step(measured_outputs, 1, len(model.measured_outputs), "measured_outputs")[0]
-            Cm = self.dist.C_measured
-            innovation = y - (Cm @ self._x + self.dist.D_md[self.dist.measured] @ preview[0])
+            innovation = y - (self._C_measured @ self._x + self._D_md_measured @ preview[0])
             x = self._x + self.estimator_gain.filter @ innovation
         references = per_step(reference, p, ny, "reference")
         targets = per_step(input_target, p, nu, "input_target")

@@ -77,12 +77,8 @@ def unsupported_reason(nu: int, blocks: Sequence[int], bounds: dict[str, np.ndar
 
 def autonomous_states(A: Sequence[np.ndarray], B: Sequence[np.ndarray]) -> np.ndarray:
     """Indices of states that no input reaches at any stage (their trajectory is input-free)."""
-    n = A[0].shape[0]
-    reach = np.zeros((n, n), dtype=bool)
-    driven = np.zeros(n, dtype=bool)
-    for Ak, Bk in zip(A, B):
-        reach |= np.abs(Ak) > 0
-        driven |= np.any(np.abs(Bk) > 0, axis=1)
+    reach = (np.abs(np.asarray(A, dtype=float)) > 0).any(axis=0)
+    driven = (np.abs(np.asarray(B, dtype=float)) > 0).any(axis=(0, 2))
     changed = True
     while changed:  # a state is driven if an input or a driven state enters it
         grown = driven | np.any(reach[:, driven], axis=1)
@@ -225,32 +221,23 @@ class StagewiseQP:
     def _build_rows(self, bounds: dict[str, np.ndarray], ecr: dict[str, np.ndarray]) -> None:
         """Soft output rows g = a' x_{k+1} + h + e eps >= 0, with h = side * offset + constant."""
         p, ny, n, nx = self.horizon, self.ny, self.n, self.nx
-        stage, coef, constant, output, side, softness, labels = [], [], [], [], [], [], []
-        for k in range(p):
-            for j in range(ny):
-                for name, sign in (("y_min", 1.0), ("y_max", -1.0)):
-                    value = bounds[name][k, j]
-                    if not np.isfinite(value):
-                        continue
-                    vector = np.zeros(n)
-                    vector[:nx] = sign * self._C_x[k, j]
-                    stage.append(k + 1)
-                    coef.append(vector)
-                    constant.append(-sign * value)
-                    output.append(j)
-                    side.append(sign)
-                    softness.append(ecr[name][k, j])
-                    labels.append((name, k, j))
-        self._row_stage = np.array(stage, dtype=np.int64)
-        self._row_coef = np.array(coef, dtype=float).reshape(-1, n)
-        self._row_constant = np.array(constant, dtype=float)
-        self._row_output = np.array(output, dtype=np.int64)
-        self._row_side = np.array(side, dtype=float)
-        self._row_ecr = np.array(softness, dtype=float)
-        self._labels = labels
+        names, signs = ("y_min", "y_max"), np.array([1.0, -1.0])
+        values = np.stack([bounds["y_min"], bounds["y_max"]], axis=2)  # (p, ny, 2): rows in (k, j, bound) order
+        finite = np.isfinite(values)
+        k, j, which = np.nonzero(finite)
+        sign = signs[which]
+        self._row_stage = (k + 1).astype(np.int64)
+        self._row_coef = np.zeros((len(k), n))
+        self._row_coef[:, :nx] = sign[:, None] * self._C_x[k, j]
+        self._row_constant = -sign * values[finite]
+        self._row_output = j.astype(np.int64)
+        self._row_side = sign
+        self._row_ecr = np.stack([ecr["y_min"], ecr["y_max"]], axis=2)[finite].astype(float)
+        self._labels = [(names[b], step, signal) for step, signal, b in zip(k.tolist(), j.tolist(), which.tolist())]
         # a warm start one step later: the row of (bound, step k, output j) becomes that of step k - 1
-        index = {label: l for l, label in enumerate(labels)}
-        self._row_shift = np.array([index.get((name, k - 1, j), -1) for name, k, j in labels], dtype=np.int64)
+        index = np.full(values.shape, -1, dtype=np.int64)
+        index[finite] = np.arange(len(k))
+        self._row_shift = np.where(k >= 1, index[np.maximum(k - 1, 0), j, which], -1).astype(np.int64)
 
     def shifted_rows(self, rows: np.ndarray) -> np.ndarray:
         """Output rows of a solution, one step later (the rows of its first step leave)."""
