@@ -234,7 +234,7 @@ def _input_gradient(i, R, r, S, B, P, s, xs, us):
 
 @njit(cache=True)
 def _workspace(p, n):
-    """Work arrays of :func:`_eqp` (allocated once per solve)."""
+    """Work arrays of :func:`_eqp` (the caller keeps them between solves)."""
     return (np.empty((MAX_ROWS, p + 1, n)), np.empty((MAX_ROWS, p)), np.empty((MAX_ROWS, p + 1, n)), np.zeros(p),
             np.zeros((p, n)), np.zeros(n), np.zeros((p + 1, n)), np.empty(p), np.empty((MAX_ROWS, MAX_ROWS)),
             np.empty(MAX_ROWS))
@@ -413,12 +413,13 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
 
 @njit(cache=True)
 def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, rho, x0, P, Qux, Huu, factored,
-          u_start, fixed_start, rows_start, iteration_limit, dual_tolerance, guess_rounds):
+          workspace, u_start, fixed_start, rows_start, iteration_limit, dual_tolerance, guess_rounds):
     """Solve the QP from the start ``u_start`` with the inputs ``fixed_start`` at their bounds.
 
     ``P`` (p+1, n, n; P[p] = Q[p]), ``Qux``, ``Huu`` hold the Riccati factorisation of the fixed set
     ``factored`` (kept between solves of the same matrices: only the stages below the last
     difference to the new fixed set are redone) and are left holding that of ``factored`` again.
+    ``workspace`` is :func:`_workspace` (p, n), also kept between solves.
 
     ``guess_rounds`` > 0 first revises the fixed set and the binding output row (the first of
     ``rows_start``) by :func:`_guess`; when it converges the exact method starts at its solution
@@ -442,7 +443,6 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, r
     mu = np.zeros(MAX_ROWS)
     rows = np.empty(MAX_ROWS, dtype=np.int64)
     in_rows = np.zeros(m, dtype=np.bool_)
-    workspace = _workspace(p, n)
     k_rows = 0
     eps = 0.0
     converged = False

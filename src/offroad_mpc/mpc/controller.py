@@ -67,10 +67,9 @@ def per_step(value: Any, steps: int, signals: int, name: str, allow_infinite: bo
         raise InputError(f"{name}: values must be finite numbers")
     if rows == steps:
         return array
-    out = np.empty((steps, signals))
-    out[:rows] = array
-    out[rows:] = array[-1]
-    return out
+    if rows == 1:
+        return np.repeat(array, steps, axis=0)
+    return np.concatenate([array, np.repeat(array[-1:], steps - rows, axis=0)])
 
 
 @dataclass(frozen=True)

@@ -213,6 +213,7 @@ class StagewiseQP:
         self._P[-1] = Q[-1]
         self._Qux, self._Huu = np.empty((p, n)), np.empty(p)
         self._factored = np.zeros(p, dtype=np.int64)
+        self._workspace = kernel._workspace(p, n)
         self.convex = bool(kernel._factorise(self._A, self._B, self._Q, self._S, self._R, self._factored, p, self._P,
                                              self._Qux, self._Huu))
         if not self.convex:
@@ -275,6 +276,7 @@ class StagewiseQP:
             return kernel.solve(
                 self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage,
                 self._row_coef, h, self._row_ecr, self._rho, x0, self._P, self._Qux, self._Huu, self._factored,
+                self._workspace,
                 np.array(start, dtype=float),
                 np.asarray(fixed, dtype=np.int64).copy(), rows, self.iteration_limit, self.dual_tolerance, rounds,
             )
