@@ -1,8 +1,11 @@
-"""Sweep throughput: 1 vs 2 workers on a 80-run study, time per run per controller, and the
-extrapolated wall time of the default study (48 x 14 one-degree grid, PID-V, MPC-V at 6 horizons,
-the economic MPC at its own horizon).
+"""Sweep throughput: 1 vs 2 workers on a 80-run study, and time per run per controller.
 
     python benchmarks/sweep.py [--json FILE]
+
+The default study itself (48 x 14 one-degree grid, PID-V, MPC-V at 6 horizons, the economic MPC
+at its own horizon) is timed by running it: ``offroad-mpc sweep`` prints its wall time. (An
+extrapolation from these samples overstates it: they hold proportionally more of the 12-13 degree
+climbs, where the runs stall and cost two to four times a crossing.)
 """
 
 from __future__ import annotations
@@ -58,24 +61,19 @@ def main() -> None:
             per_run.setdefault(f"mpc_voltage {row['horizon_s']:g} s", []).append(row["elapsed_s"])
     means = {label: statistics.fmean(times) for label, times in per_run.items()}
     medians = {label: statistics.median(times) for label, times in per_run.items()}
-    cases = 48 * 14
-    # the default study: PID-V, the economic MPC at its own horizon, MPC-V at the six horizons
-    serial = cases * (means["pid_voltage"] + means["economic_mpc"] + sum(means[f"mpc_voltage {h:g} s"] for h in HORIZONS))
     report = {
         "small_study_runs": len(rows),
-        "note": "per-run times from 1-worker sweeps; the estimate divides by the measured 2-worker speed-up",
+        "note": "per-run times from 1-worker sweeps",
         "wall_1_worker_s": one,
         "wall_2_workers_s": two,
         "speedup_2_workers": one / two,
         "mean_run_s": means,
         "median_run_s": medians,
-        "default_study_estimate_2_workers_min": serial / (one / two) / 60,
         "machine": machine(),
     }
     print(f"small study ({len(rows)} runs): 1 worker {one:.1f} s, 2 workers {two:.1f} s, speed-up {one / two:.2f}x")
     for label in sorted(means):
         print(f"  {label:22s} mean {means[label]:6.2f} s, median {medians[label]:6.2f} s per run ({len(per_run[label])} runs)")
-    print(f"default study (672 cases x 8 runs) estimate on 2 workers: {report['default_study_estimate_2_workers_min']:.1f} min")
     finish(report, arguments.json)
 
 

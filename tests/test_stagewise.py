@@ -122,33 +122,57 @@ def test_the_random_problems_activate_bounds_and_slack():
     assert bounds >= 20 and rows >= 20 and slack >= 20
 
 
+def closed_loop(seed, solver):
+    """40 receding-horizon steps of a random one-MV problem, each with a trial solve first (as the
+    preview iteration does); the applied moves and every committed plan."""
+    controller, state, reference, preview, target, previous = single_mv_problem(seed, solver, horizon=30)
+    plant = controller.model.system
+    rng = np.random.default_rng(seed + 100)
+    controller.reset(previous_input=previous)
+    x = state.copy()
+    moves, plans = [], []
+    for k in range(40):
+        disturbance = np.array([preview[0, 0], 0.2 * np.sin(0.3 * k)]) if plant.B.shape[1] == 3 else preview[0]
+        kwargs = dict(reference=np.roll(reference, -k, axis=0), measured_disturbance=np.roll(preview, -k, axis=0),
+                      input_target=target)
+        if controller.estimator_gain is None:
+            kwargs["state"] = x
+        else:
+            kwargs["measured_outputs"] = plant.C @ x
+        controller.step(commit=False, **{**kwargs, "reference": kwargs["reference"] * 1.5})
+        u, info = controller.step(**kwargs)
+        assert not info.fallback
+        moves.append(u[0])
+        plans.append(info.predicted_inputs[:, 0])
+        x = plant.A @ x + plant.B @ np.concatenate([u, np.atleast_1d(disturbance)]) + rng.normal(size=3) * 0.05
+    return np.array(moves), np.array(plans)
+
+
 @pytest.mark.parametrize("seed", [1, 2, 7])
 def test_warm_started_closed_loop_equals_the_condensed_dual_active_set(seed):
-    # 40 receding-horizon steps, each with a trial solve first (as the preview iteration does):
     # every move equals the condensed QP solved by DAQP
-    runs = []
-    for solver in ("stagewise", "daqp"):
-        controller, state, reference, preview, target, previous = single_mv_problem(seed, solver, horizon=30)
-        plant = controller.model.system
-        rng = np.random.default_rng(seed + 100)
-        controller.reset(previous_input=previous)
-        x = state.copy()
-        moves = []
-        for k in range(40):
-            disturbance = np.array([preview[0, 0], 0.2 * np.sin(0.3 * k)]) if plant.B.shape[1] == 3 else preview[0]
-            kwargs = dict(reference=np.roll(reference, -k, axis=0), measured_disturbance=np.roll(preview, -k, axis=0),
-                          input_target=target)
-            if controller.estimator_gain is None:
-                kwargs["state"] = x
-            else:
-                kwargs["measured_outputs"] = plant.C @ x
-            controller.step(commit=False, **{**kwargs, "reference": kwargs["reference"] * 1.5})
-            u, info = controller.step(**kwargs)
-            assert not info.fallback
-            moves.append(u[0])
-            x = plant.A @ x + plant.B @ np.concatenate([u, np.atleast_1d(disturbance)]) + rng.normal(size=3) * 0.05
-        runs.append(np.array(moves))
-    np.testing.assert_allclose(runs[0], runs[1], atol=1e-7)
+    np.testing.assert_allclose(closed_loop(seed, "stagewise")[0], closed_loop(seed, "daqp")[0], atol=1e-7)
+
+
+def test_the_factorisation_kept_between_solves_changes_nothing(monkeypatch):
+    # the solver keeps the Riccati factorisation of the last fixed set and redoes only the stages
+    # below its last change: the plans are bit for bit those of factorising every solve afresh
+    from offroad_mpc.mpc.stagewise import StagewiseQP
+
+    kept = closed_loop(2, "stagewise")
+    original = StagewiseQP.solve
+
+    def afresh(self, *args, **kwargs):
+        self._factored[:] = kernel.INVALID
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(StagewiseQP, "solve", afresh)
+    fresh = closed_loop(2, "stagewise")
+    np.testing.assert_array_equal(kept[1], fresh[1])
+    # the plans hold inputs at their bounds, so the fixed sets (and the kept factorisations) vary
+    controller = single_mv_problem(2, "stagewise", horizon=30)[0]
+    at_bound = np.isclose(kept[1], controller._u_max[:, 0]) | np.isclose(kept[1], controller._u_min[:, 0])
+    assert at_bound.any(axis=1).sum() >= 10 and not at_bound.all()
 
 
 def test_time_varying_models_equal_the_condensed_qp():
