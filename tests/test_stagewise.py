@@ -224,7 +224,8 @@ def test_the_thesis_ditch_run_is_the_same_with_the_condensed_qp():
     # MPC-V (thesis settings, 8 s horizon) over the whole default ditch: the commanded voltage of
     # every control period with the stage-wise solver equals the condensed QP solved by DAQP. The
     # run passes through the arcs where the soft speed bound holds over many steps (the stall),
-    # where the stage-wise solver meets numerically dependent rows and restarts.
+    # where one or two speed rows bind with the slack and the plan changes by ~100 saturated steps
+    # from one solve to the next.
     from offroad_mpc.runner import run_scheme
     from offroad_mpc.scenario import Scenario
 
