@@ -329,8 +329,8 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
     saturates, this moves dozens of bounds per round where the primal active set moves one per
     iteration. The rows share one slack, so the binding one is the most violated. Rows with a
     negative multiplier leave; once the bounds have settled, the most violated row outside
-    replaces the newest row in the set (the first comes from the previous solution), or joins it
-    if it was in the set before (two binding rows would otherwise take turns). Plain PDAS on the
+    replaces the newest row in the set (the first comes from the previous solution), or joins a
+    single row if it was in the set before (two binding rows would otherwise take turns). Plain PDAS on the
     rows (every violated row in at once) forces the slack up to meet them all and cycles; at the
     optimum one row binds, at times two (MPC-V at 18 s in the stall on the -30/13 ditch: one in
     1198 of 1537 solves, none in 337, two in 2; at 16 s on -39/13 two in 168 of 1546). The rounds
@@ -351,7 +351,7 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
                    rows, k_rows, False, workspace, ufix, s, kff, xs, us, mu)
         if not np.isfinite(eps):
             return -1, False, k_rows, 0.0
-        top = 0
+        moved = False  # some bound changed
         largest = 1.0
         for i in range(p):
             largest = max(largest, abs(us[i]))
@@ -359,16 +359,16 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
             if fixed[i] == 0:
                 if us[i] > hi[i] + 1e-12 * largest:
                     fixed[i] = 1
-                    top = i + 1
+                    moved = True
                 elif us[i] < lo[i] - 1e-12 * largest:
                     fixed[i] = -1
-                    top = i + 1
+                    moved = True
             else:
                 gradient = _input_gradient(i, R, r, S, B, P, s, xs, us)
                 if (gradient if fixed[i] < 0 else -gradient) < 0.0:
                     fixed[i] = 0
-                    top = i + 1
-        changed = top > 0
+                    moved = True
+        changed = moved
         largest_rows = 1.0
         for t in range(k_rows):
             largest_rows = max(largest_rows, abs(mu[t]))
@@ -393,7 +393,7 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
             if not in_rows[l] and g[l] < -1e-9 * (1.0 + abs(row_h[l])) and -g[l] / row_ecr[l] > need:
                 need = -g[l] / row_ecr[l]
                 worst = l
-        if worst >= 0 and top == 0:
+        if worst >= 0 and not moved:
             # once the bounds have settled for the rows in the set: the most violated row replaces
             # the newest one; a row that comes back joins the one in the set instead (two rows
             # bind and would take turns for ever)
