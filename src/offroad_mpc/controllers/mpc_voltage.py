@@ -117,14 +117,14 @@ class TerrainLoadPreview:
     def loads(self, measurement: Measurement, preview: Preview, motor_speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """T_mech at k..k+p and the positions they were looked up at."""
         speeds = np.ascontiguousarray(motor_speeds, dtype=float)
-        positions = np.empty(speeds.shape[0])
         loads = np.empty(speeds.shape[0])
         if preview.road_indexing == "time":
-            _plan_positions(float(measurement.position_m), speeds, self.ratio, self.period_s, positions)
+            positions = self.positions(measurement.position_m, speeds)
             times = measurement.time_s + self.period_s * np.arange(len(speeds))
             slopes = np.ascontiguousarray(preview.slope_at_times(times), dtype=float)
             _load_torques(slopes, speeds, *self._load_terms, loads)
         else:  # the map lookup, in the same compiled pass (twice per control period on p + 1 points)
+            positions = np.empty(speeds.shape[0])
             edges, table = preview.terrain.slope_table()
             _plan_loads(float(measurement.position_m), speeds, self.ratio, self.period_s, edges, table, *self._load_terms,
                         positions, loads)

@@ -330,11 +330,11 @@ def _guess(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_coef, row_h, row_ecr, 
     iteration. The rows share one slack, so the binding one is the most violated. Rows with a
     negative multiplier leave; once the bounds have settled, the most violated row outside
     replaces the newest row in the set (the first comes from the previous solution), or joins a
-    single row if it was in the set before (two binding rows would otherwise take turns). Plain PDAS on the
-    rows (every violated row in at once) forces the slack up to meet them all and cycles; at the
-    optimum one row binds, at times two (MPC-V at 18 s in the stall on the -30/13 ditch: one in
-    1198 of 1537 solves, none in 337, two in 2; at 16 s on -39/13 two in 168 of 1546). The rounds
-    only choose the start of the exact method, so they may stop unconverged.
+    single row if it was in the set before (two binding rows would otherwise take turns). Plain
+    PDAS on the rows (every violated row in at once) forces the slack up to meet them all and
+    cycles; at the optimum one row binds, at times two (MPC-V at 18 s in the stall on the -30/13
+    ditch: one in 1198 of 1537 solves, none in 337, two in 2; at 16 s on -39/13 two in 114 of
+    1546). The rounds only choose the start of the exact method, so they may stop unconverged.
 
     Returns (rounds used or -1 on failure, converged, k_rows, eps). Converged: the last round
     changed nothing, so the set's solution (xs, us, eps, mu) satisfies every optimality condition

@@ -278,7 +278,7 @@ class StagewiseQP:
                 self._row_coef, h, self._row_ecr, self._rho, x0, self._P, self._Qux, self._Huu, self._factored,
                 self._workspace,
                 np.array(start, dtype=float),
-                np.asarray(fixed, dtype=np.int64).copy(), rows, self.iteration_limit, self.dual_tolerance, rounds,
+                np.asarray(fixed, dtype=np.int64), rows, self.iteration_limit, self.dual_tolerance, rounds,
             )
 
         rows_start = no_rows if rows_start is None else np.asarray(rows_start, dtype=np.int64)
