@@ -34,6 +34,7 @@ from offroad_mpc.report.outputs import (
     SUMMARY_COLUMNS,
     summary_rows,
     write_optimum,
+    write_sections,
     write_summary,
     write_time_series,
 )
@@ -108,10 +109,10 @@ def _scenario(config: Optional[Path], terrain: Optional[str], duration: Optional
 @app.command()
 def run(
     scheme: Annotated[Optional[list[str]], typer.Option("--scheme", "-s", help="scheme to run (repeatable); default all")] = None,
-    terrain: Annotated[Optional[str], typer.Option(help="ditch, ramp-30, ramp-47-13, ditch:DOWN,UP or a CSV file")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="ditch, ramp-30, ramp-47-13, ditch:DOWN,UP, a CSV file, dem:..., gpx:..., iso8608:..., route:iso-c-ditches")] = None,
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
     duration: Annotated[Optional[float], typer.Option(help="simulated time [s] (default 14)")] = None,
-    output: Annotated[Path, typer.Option(help="directory for summary.json, time series and figures")] = Path("results"),
+    output: Annotated[Path, typer.Option(help="directory for summary.json, sections.csv, time series and figures")] = Path("results"),
     road_indexing: Annotated[Optional[str], typer.Option(help="position (physical, default) or time (thesis reproduction aid)")] = None,
     rig: Annotated[Optional[str], typer.Option(help="an experiment of the thesis: rig-47-13 or rig-30 (duty 0.6)")] = None,
     figures: Annotated[bool, typer.Option(help="write the PNG figures")] = True,
@@ -151,6 +152,7 @@ def run(
         scenario_record["rig"] = {"name": rig, **{k: v for k, v in RIGS[rig].items() if k != "segments"}}
     records = [s.to_record() for s in summaries]
     write_summary(scenario_record, records, output / "summary.json")
+    write_sections(records, output / "sections.csv")
     if figures:
         render_run_figures(results, road, scenario, output, optimum, per_run=False)
     if not quiet:

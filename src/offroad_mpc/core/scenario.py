@@ -6,7 +6,7 @@ Example ``scenario.toml``::
     mass_kg = 6.0
 
     [terrain]
-    name = "ditch"            # or downhill_deg/uphill_deg, segments, csv, dem (+ route), gpx, iso8608
+    name = "ditch"            # or downhill_deg/uphill_deg, segments, csv, dem (+ route), gpx, iso8608, route_name
 
     [simulation]
     duration_s = 14.0
@@ -50,6 +50,7 @@ class TerrainSpec(BaseModel):
     route_crs: str | None = Field(None, description="CRS of the route vertices (default: the raster's; GeoJSON: WGS84)")
     gpx: str | None = Field(None, description="GPS track with elevations (GPX)")
     iso8608: str | None = Field(None, description="ISO 8608 road class A-H: a rough profile of length_m")
+    route_name: str | None = Field(None, description="a named long route (iso-c-ditches) of length_m, seeded")
     length_m: float | None = Field(None, gt=0, le=1e6, description="scale a real route to this length / length of an iso8608 profile")
     scale: float | None = Field(None, gt=0, le=1e3, description="or scale a real route by this factor (model / real)")
     vertical_scale: float | None = Field(None, ge=0, le=1e3, description="multiply a real route's elevations")
@@ -68,15 +69,17 @@ class TerrainSpec(BaseModel):
             self.dem is not None,
             self.gpx is not None,
             self.iso8608 is not None,
+            self.route_name is not None,
         ]
         if sum(sources) > 1:
-            raise ValueError("give only one of name, downhill_deg/uphill_deg, segments, csv, dem, gpx or iso8608")
+            raise ValueError("give only one of name, downhill_deg/uphill_deg, segments, csv, dem, gpx, iso8608 or route_name")
         real = self.dem is not None or self.gpx is not None
         misplaced = [
             key for key, allowed in (
                 ("route", self.dem is not None), ("route_crs", self.dem is not None), ("spacing_m", self.dem is not None),
                 ("gps_smoothing_m", self.gpx is not None), ("scale", real), ("vertical_scale", real),
-                ("max_slope_deg", real), ("length_m", real or self.iso8608 is not None), ("seed", self.iso8608 is not None),
+                ("max_slope_deg", real), ("length_m", real or self.iso8608 is not None or self.route_name is not None),
+                ("seed", self.iso8608 is not None or self.route_name is not None),
             ) if getattr(self, key) is not None and not allowed
         ]
         if misplaced:
@@ -93,7 +96,7 @@ class TerrainSpec(BaseModel):
             except ValidationError as error:
                 raise input_error_from_validation(error, TerrainSpec, prefix="terrain") from None
             return spec.build(base_directory, params)
-        if self.dem is not None or self.gpx is not None or self.iso8608 is not None:
+        if self.dem is not None or self.gpx is not None or self.iso8608 is not None or self.route_name is not None:
             fields = self.model_dump(include=set(TerrainSpec.model_fields) - {"name", "label", "distance"})
             return build_source(fields, base_directory, params.wheelbase_m, params.wheel_radius_m, self.label)
         if self.segments is not None:
@@ -134,6 +137,8 @@ class SimulationSettings(BaseModel):
         description="sample time of the sampled-data controllers (open loop, MPC-V, MPC-I, economic MPC) [s]",
     )
     log_interval_s: float = Field(0.005, gt=0, le=1.0, description="time step of the exported time series")
+    log_rows: Literal["substep", "period"] = Field(
+        "substep", description="log one row per integration sub-step, or per control period (long routes)")
     speed_limit_mps: float = Field(3.0, gt=0, le=100, description="practicability limit on ground speed; the planners keep it")
     stall_speed_fraction: float = Field(0.01, gt=0, lt=1)
     stall_duration_s: float = Field(0.5, gt=0, le=3600)

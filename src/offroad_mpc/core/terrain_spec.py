@@ -7,6 +7,7 @@ Forms (options after the first comma, ``key=value``, in any order)::
     dem:PATH.tif,route=PATH.geojson[,length=20][,vertical_scale=0.5][,max_slope=10][,spacing=5]
     gpx:PATH.gpx[,smoothing=20][,length=30][,max_slope=10]
     iso8608:C[,length=20][,seed=3]                  level approach, ISO 8608 class C roughness
+    route:iso-c-ditches[,length=1000][,seed=1]      a named long route (:mod:`offroad_mpc.core.routes`)
 
 Keys: ``route`` (alias ``path``), ``crs`` (of the route; default the raster's, WGS84 for GeoJSON),
 ``length`` [m], ``scale`` (a factor or ``1:200``), ``vertical_scale``, ``max_slope`` [deg],
@@ -34,10 +35,11 @@ from offroad_mpc.core.geodata import (
     read_geotiff,
     read_route_geojson,
 )
+from offroad_mpc.core.routes import route_terrain
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.core.terrain_generators import iso8608_class, iso8608_elevation, robot_terrain
 
-SOURCE_PREFIXES = ("dem:", "gpx:", "iso8608:")
+SOURCE_PREFIXES = ("dem:", "gpx:", "iso8608:", "route:")
 """Prefixes of the terrain strings this module parses."""
 
 _KEYS = {
@@ -68,12 +70,12 @@ def parse_source(spec: str) -> dict[str, Any]:
     text = spec.strip()
     prefix, _, rest = text.partition(":")
     kind = prefix.lower()
-    if kind not in ("dem", "gpx", "iso8608"):
+    if kind not in ("dem", "gpx", "iso8608", "route"):
         raise InputError(f"terrain = {spec!r} is invalid: use one of {', '.join(SOURCE_PREFIXES)}")
     source, *options = [part.strip() for part in rest.split(",")]
     if not source:
         raise InputError(f"terrain = {spec!r} is invalid: {kind}: needs a source (e.g. {kind}:{_EXAMPLE[kind]})")
-    fields: dict[str, Any] = {kind: source}
+    fields: dict[str, Any] = {("route_name" if kind == "route" else kind): source}
     for option in options:
         key, equals, value = (part.strip() for part in option.partition("="))
         if key.lower() not in _KEYS or not equals or not value:
@@ -86,7 +88,7 @@ def parse_source(spec: str) -> dict[str, Any]:
     return fields
 
 
-_EXAMPLE = {"dem": "jacksboro", "gpx": "track.gpx", "iso8608": "C"}
+_EXAMPLE = {"dem": "jacksboro", "gpx": "track.gpx", "iso8608": "C", "route": "iso-c-ditches"}
 
 
 def _value(spec: str, field: str, value: str) -> Any:
@@ -119,7 +121,7 @@ def build_source(
     wheel_radius_m: float,
     label: str | None = None,
 ) -> Terrain:
-    """The profile of a ``dem``, ``gpx`` or ``iso8608`` source (the fields of :func:`parse_source`
+    """The profile of a ``dem``, ``gpx``, ``iso8608`` or ``route_name`` source (the fields of :func:`parse_source`
     or of a ``[terrain]`` table), smoothed for a robot of the given wheel base and wheel radius."""
     length = fields.get("length_m")
     scaling_values = dict(length_m=length, scale=fields.get("scale"),
@@ -157,12 +159,14 @@ def build_source(
         x, z = iso8608_elevation(letter, total, int(fields.get("seed") or 0))
         z = np.where(x < ISO8608_APPROACH_M, z[np.searchsorted(x, ISO8608_APPROACH_M)], z)
         return robot_terrain(x, z, label or f"iso8608:{letter}", wheelbase_m, wheel_radius_m)
-    raise InputError("terrain: no dem, gpx or iso8608 source given")
+    if fields.get("route_name") is not None:
+        return route_terrain(str(fields["route_name"]), length, fields.get("seed"), wheelbase_m, wheel_radius_m, label)
+    raise InputError("terrain: no dem, gpx, iso8608 or route_name source given")
 
 
 def source_keys() -> Sequence[str]:
     """The ``[terrain]`` table keys of the sources of this module."""
-    return ("dem", "gpx", "iso8608", "route", "route_crs", "length_m", "scale", "vertical_scale", "max_slope_deg",
+    return ("dem", "gpx", "iso8608", "route_name", "route", "route_crs", "length_m", "scale", "vertical_scale", "max_slope_deg",
             "spacing_m", "gps_smoothing_m", "seed")
 
 

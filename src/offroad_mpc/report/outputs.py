@@ -104,3 +104,20 @@ def write_optimum(optimum: OptimalCrossing, path: Path) -> Path:
     lines = [header] + [",".join(f"{v:.7g}" for v in row) for row in rows]
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path
+
+
+SECTION_COLUMNS = ("scheme", "section", "kind", "start_m", "end_m", "steepest_deg", "rise_m", "crossed", "duration_s",
+                   "energy_J", "energy_drawn_J", "max_speed_mps")
+"""Columns of ``sections.csv``: one row per scheme and route section (``RunSummary.sections``)."""
+
+
+def write_sections(runs: Sequence[dict[str, Any]], path: Path) -> Path:
+    """CSV of every run's per-section summary (features and the benign ground between them)."""
+    lines = [",".join(SECTION_COLUMNS)]
+    for run in runs:
+        for row in run.get("sections") or []:
+            cells = {"scheme": run["scheme"], **row}
+            lines.append(",".join("" if cells[key] is None else (f"{cells[key]:.7g}" if isinstance(cells[key], float)
+                                                                   else str(cells[key])) for key in SECTION_COLUMNS))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path

@@ -40,7 +40,8 @@ def run_scheme(
     """Simulate one named scheme on the scenario (its road unless ``terrain`` is given)."""
     road = terrain or scenario.build_terrain()
     controller = build_controller(scheme, scenario)
-    trajectory = simulate(build_plant(scenario, road), controller, scenario.simulation.duration_s, progress)
+    trajectory = simulate(build_plant(scenario, road), controller, scenario.simulation.duration_s, progress,
+                          scenario.simulation.log_rows)
     sig = signals(trajectory)
     return RunResult(scheme, trajectory, sig, summarize(trajectory, scenario.simulation, sig))
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Literal
 
 import numpy as np
 
@@ -14,6 +15,7 @@ from offroad_mpc.physics.log_layout import (
     ENERGY_TERMS,
     LOAD_TORQUE,
     LOG_COLUMNS,
+    SATURATED,
     SLOPE,
     TIME,
     VOLTAGE,
@@ -25,12 +27,20 @@ class ControllerError(RuntimeError):
     """A controller returned an unusable command (NaN or infinite)."""
 
 
+LogRows = Literal["substep", "period"]
+"""Rows of a run's log: one per integration sub-step (full resolution), or one per control period."""
+
+
 @dataclass
 class Trajectory:
-    """Full-resolution record of one run (one row per integration sub-step, plus the initial row).
+    """Record of one run: one row per integration sub-step (``log_rows = "substep"``) or per
+    control period (``"period"``), plus the initial row.
 
     ``log`` has the :data:`offroad_mpc.physics.log_layout.LOG_COLUMNS` columns for one motor; ``command`` is the
-    controller output held over each sub-step.
+    controller output held over each row's interval. In a per-period log every row is the state at
+    the end of its period, the cumulative energies are exact there, and the ``saturated`` column is
+    the fraction of the period spent at a converter limit (so ``sum(saturated * dt)`` is the
+    saturated time either way).
     """
 
     plant: Plant
@@ -39,6 +49,7 @@ class Trajectory:
     log: np.ndarray
     command: np.ndarray
     controller_settings: dict[str, Any] = field(default_factory=dict)
+    log_rows: LogRows = "substep"
 
     def column(self, name: str) -> np.ndarray:
         return self.log[:, LOG_COLUMNS.index(name)]
@@ -53,11 +64,15 @@ def simulate(
     controller: Controller,
     duration_s: float,
     progress: Callable[[float], None] | None = None,
+    log_rows: LogRows = "substep",
 ) -> Trajectory:
     """Run ``controller`` on ``plant`` from rest at the start of the road for ``duration_s``.
 
     The controller is called every ``controller.period_s`` with the measurement at that instant
-    and the road map; its command is held on the converter in between.
+    and the road map; its command is held on the converter in between; the wall time spent in its
+    steps is ``controller_settings["compute_s"]`` [s]. ``log_rows = "period"``
+    keeps one log row per control period (memory and the later signal computations fall by the
+    number of sub-steps per period; the integration is the same).
 
     Raises
     ------
@@ -75,8 +90,12 @@ def simulate(
             f"duration_s = {duration_s:g} is not a whole number of {controller.name} periods "
             f"({controller.period_s:g} s)"
         )
-    rows = periods * substeps + 1
+    if log_rows not in ("substep", "period"):
+        raise InputError(f"log_rows = {log_rows!r} is invalid: use 'substep' or 'period'")
+    per_period = log_rows == "period"
+    rows = periods * (1 if per_period else substeps) + 1
     log = plant.new_log(rows)
+    scratch = plant.new_log(substeps + 1) if per_period else log
     command = np.zeros(rows)
     log[0, :] = 0.0
     log[0, SLOPE] = plant.terrain.slope_at(0.0)
@@ -88,6 +107,7 @@ def simulate(
     ratio = plant.params.wheel_radius_m / plant.params.gear_ratio
     voltage = 0.0
     every = max(1, periods // 50)
+    compute_s = 0.0
     for k in range(periods):
         time_s = k * controller.period_s
         measurement = Measurement(
@@ -98,13 +118,23 @@ def simulate(
             armature_voltage_V=voltage,
             ground_speed_mps=float(state[1]) * ratio,
         )
+        started = time.perf_counter()
         value = controller.step(measurement, preview)
+        compute_s += time.perf_counter() - started
         if not math.isfinite(value):
             raise ControllerError(f"{controller.name} returned a non-finite command {value!r} at t = {time_s:g} s")
-        row = 1 + k * substeps
-        plant.advance(state, time_s, controller.manipulated_variable, float(value), substeps, log, row, energies)
-        command[row : row + substeps] = value
-        voltage = float(log[row + substeps - 1, VOLTAGE])
+        if per_period:
+            saturated_s = plant.advance(state, time_s, controller.manipulated_variable, float(value), substeps, scratch,
+                                        1, energies)
+            log[1 + k] = scratch[substeps]
+            log[1 + k, SATURATED] = saturated_s / controller.period_s
+            command[1 + k] = value
+            voltage = float(scratch[substeps, VOLTAGE])
+        else:
+            row = 1 + k * substeps
+            plant.advance(state, time_s, controller.manipulated_variable, float(value), substeps, log, row, energies)
+            command[row : row + substeps] = value
+            voltage = float(log[row + substeps - 1, VOLTAGE])
         if progress is not None and (k % every == 0 or k == periods - 1):
             progress((k + 1) / periods)
     command[0] = command[1] if rows > 1 else 0.0
@@ -115,5 +145,6 @@ def simulate(
         manipulated_variable=controller.manipulated_variable,
         log=log,
         command=command,
-        controller_settings=controller.describe(),
+        controller_settings={**controller.describe(), "compute_s": compute_s},
+        log_rows=log_rows,
     )

@@ -9,14 +9,60 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing
+from offroad_mpc.core.routes import Section, route_sections
 from offroad_mpc.core.scenario import SimulationSettings
+from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.sim.metrics import energy_balance, signals, traction_ratio
 from offroad_mpc.sim.simulate import Trajectory
+
+@dataclass(frozen=True)
+class SectionSummary:
+    """How a run (or the optimum) went over one section of the route (a feature, or the benign
+    ground between features: :func:`offroad_mpc.core.routes.route_sections`). Energies of all
+    motors [J], from the first time the robot reaches the section's start to the first time it
+    reaches its end (``None`` where it never did)."""
+
+    section: str
+    kind: str
+    start_m: float
+    end_m: float
+    steepest_deg: float
+    rise_m: float
+    crossed: bool
+    duration_s: float | None
+    energy_J: float | None
+    energy_drawn_J: float | None
+    max_speed_mps: float | None
+
+    def to_record(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def section_summaries(sections: Sequence[Section], time_s: np.ndarray, position_m: np.ndarray, speed_mps: np.ndarray,
+                      energy_J: np.ndarray, energy_drawn_J: np.ndarray) -> list[SectionSummary]:
+    """Per-section energies and times of a record (samples of time, position, speed and cumulative
+    energies; the position may go backwards, as in a run-up)."""
+    out = []
+    for section in sections:
+        k0, t0 = _crossing(time_s, position_m, section.start_m) if section.start_m > position_m[0] else (0, float(time_s[0]))
+        k1, t1 = _crossing(time_s, position_m, section.end_m)
+        crossed = t0 is not None and t1 is not None
+        if crossed:
+            inside = slice(k0, k1 + 1)
+            values = (float(t1 - t0), _interpolate_at(time_s, energy_J, t1) - _interpolate_at(time_s, energy_J, t0),
+                      _interpolate_at(time_s, energy_drawn_J, t1) - _interpolate_at(time_s, energy_drawn_J, t0),
+                      float(np.max(np.abs(speed_mps[inside]))))
+        else:
+            values = (None, None, None, None)
+        out.append(SectionSummary(section.label, section.kind, section.start_m, section.end_m, section.steepest_deg,
+                                  section.rise_m, bool(crossed), *values))
+    return out
+
 
 OPTIMUM = "optimum"
 """The scheme name of the energy-optimal crossing, reported beside the simulated schemes."""
@@ -52,6 +98,8 @@ class RunSummary:
     controller: dict[str, Any] = field(default_factory=dict)
     energy_drawn_to_cross_over_optimum: float | None = None
     optimum: dict[str, Any] | None = None
+    sections: list[dict[str, Any]] = field(default_factory=list)
+    """Per route section (:class:`SectionSummary` records), start to finish."""
 
     def to_record(self) -> dict[str, Any]:
         """The ``summary.json`` record (plain JSON-ready data)."""
@@ -129,8 +177,9 @@ def summarize(trajectory: Trajectory, settings: SimulationSettings | None = None
     stalled = stall_span > settings.stall_duration_s
     crossed = reached and not (plant.time_indexed and stalled)
     max_speed = float(np.max(np.abs(speed[window])))
-    step = plant.step_s
-    saturation_time = float(np.sum(sig["saturated"][1 : window_end + 1]) * step)
+    # each row's interval (the sub-step, or the control period of a per-period log)
+    interval = np.diff(t[: window_end + 1])
+    saturation_time = float(np.sum(sig["saturated"][1 : window_end + 1] * interval))
     total_power = p.motor_count * sig["input_power_per_motor_W"]
     balance = energy_balance(trajectory)
     traction = traction_ratio(trajectory, sig)
@@ -154,7 +203,7 @@ def summarize(trajectory: Trajectory, settings: SimulationSettings | None = None
         saturation_time_s=saturation_time,
         voltage_variation_V_per_s=variation,
         slip_warning=bool(slipping.any()),
-        slip_time_s=float(np.sum(slipping) * step),
+        slip_time_s=float(np.sum(slipping * interval)),
         max_traction_over_adhesion=float(np.max(traction[: window_end + 1])),
         stalled=bool(stalled),
         longest_stall_s=stall_span,
@@ -163,12 +212,22 @@ def summarize(trajectory: Trajectory, settings: SimulationSettings | None = None
         energy_balance_J={key: float(value) for key, value in balance.items() if key.endswith("_J")},
         window_s=float(t[window_end]),
         controller=trajectory.controller_settings,
+        sections=[] if plant.time_indexed else [
+            row.to_record() for row in section_summaries(route_sections(plant.terrain), t, sig["position_m"], speed,
+                                                         sig["energy_J"], sig["energy_drawn_J"])],
     )
 
 
-def summarize_optimum(crossing: OptimalCrossing, motor_count: int) -> RunSummary:
-    """The optimum as a run summary (it ends at the finish line: window quantities are to the finish)."""
+def summarize_optimum(crossing: OptimalCrossing, motor_count: int, terrain: Terrain | None = None) -> RunSummary:
+    """The optimum as a run summary (it ends at the finish line: window quantities are to the finish;
+    per-section rows on ``terrain``'s sections, if given)."""
     feasible = crossing.feasible
+    sections = []
+    if feasible and terrain is not None and crossing.step_energy_J is not None:
+        energy = np.concatenate([[0.0], np.cumsum(crossing.step_energy_J)])
+        drawn = np.concatenate([[0.0], np.cumsum(crossing.step_energy_drawn_J)])
+        sections = [row.to_record() for row in section_summaries(route_sections(terrain), crossing.time_s,
+                                                                 crossing.position_m, crossing.speed_mps, energy, drawn)]
     power = motor_count * crossing.voltage_V * crossing.current_A
     energy = crossing.energy_J if feasible else 0.0
     drawn = crossing.energy_drawn_J if feasible else 0.0
@@ -203,4 +262,5 @@ def summarize_optimum(crossing: OptimalCrossing, motor_count: int) -> RunSummary
             "model": "quasi-static current (inductance neglected), dynamic programming over position x speed",
             "notes": list(crossing.notes),
         },
+        sections=sections,
     )
