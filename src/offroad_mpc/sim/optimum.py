@@ -12,11 +12,18 @@ The optimum reported is the collocation's (the full model's optimum, which the D
 global: a local optimum of the NLP far above the DP would show as a gap); where collocation
 fails it is the better tracked plan, marked not certified. The summary carries every method's
 energy and the gaps between them.
+
+**Long routes** (longer than :data:`COLLOCATION_MAX_M`): the dynamic program runs in bounded
+memory (:func:`offroad_mpc.control.planning.route_dp.route_crossing`, the same values and plan
+as the whole-route program), and is certified by the grid refinement (each halving, in bounded
+memory too) and the plan tracked in the full plant; collocation over tens of thousands of
+intervals is not attempted, so the DP's plan is reported, marked not certified by collocation.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -25,7 +32,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from offroad_mpc.control.controllers.plan_tracker import PlanTracker
 from offroad_mpc.control.planning.collocation import CollocationResult, collocate
-from offroad_mpc.control.planning.spatial_dp import OptimalCrossing, optimal_crossing
+from offroad_mpc.control.planning.route_dp import route_crossing
+from offroad_mpc.control.planning.spatial_dp import OptimalCrossing, SpatialPlanner, optimal_crossing
 from offroad_mpc.core.errors import input_error_from_validation
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.terrain import Terrain
@@ -33,6 +41,10 @@ from offroad_mpc.physics.plant import build_plant
 from offroad_mpc.sim.metrics import signals
 from offroad_mpc.sim.simulate import simulate
 from offroad_mpc.sim.summary import OPTIMUM, RunSummary, summarize, summarize_optimum
+
+
+COLLOCATION_MAX_M = 60.0
+"""Longest road certified by collocation [m]; longer ones are long routes (module doc)."""
 
 
 class OptimumSettings(BaseModel):
@@ -67,6 +79,10 @@ def settings_of(scenario: Scenario) -> OptimumSettings:
 def _dp(scenario: Scenario, road: Terrain, settings: OptimumSettings, dx: float, dv: float,
         multiplier_guess: float = 0.0) -> OptimalCrossing:
     sim = scenario.simulation
+    if road.finish_m > COLLOCATION_MAX_M:
+        planner = SpatialPlanner(scenario.robot, settings.objective, sim.speed_limit_mps, dx, dv)
+        return route_crossing(planner, road, sim.window, terminal_speed_max_mps=settings.terminal_speed_max_mps,
+                              multiplier_guess=multiplier_guess)[0]
     return optimal_crossing(scenario.robot, road, window_s=sim.window, objective=settings.objective,
                             speed_limit_mps=sim.speed_limit_mps, dx_m=dx, dv_mps=dv,
                             terminal_speed_max_mps=settings.terminal_speed_max_mps, multiplier_guess=multiplier_guess)
@@ -74,7 +90,8 @@ def _dp(scenario: Scenario, road: Terrain, settings: OptimumSettings, dx: float,
 
 def _track(scenario: Scenario, road: Terrain, name: str, position, speed, voltage, current) -> RunSummary:
     tracker = PlanTracker(name, scenario.robot, position, speed, voltage, current, scenario.simulation.control_period_s)
-    trajectory = simulate(build_plant(scenario, road), tracker, scenario.simulation.duration_s)
+    trajectory = simulate(build_plant(scenario, road), tracker, scenario.simulation.duration_s,
+                          log_rows=scenario.simulation.log_rows)
     return summarize(trajectory, scenario.simulation, signals(trajectory))
 
 
@@ -89,8 +106,11 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     settings = settings_of(scenario)
     road = terrain or scenario.build_terrain()
     planning = scenario.planning
+    started = time.perf_counter()
     plan = _dp(scenario, road, settings, planning.dx_m, planning.dv_mps)
-    base = summarize_optimum(plan, scenario.robot.motor_count)
+    dp_seconds = time.perf_counter() - started
+    base = summarize_optimum(plan, scenario.robot.motor_count, road)
+    base = dataclasses.replace(base, optimum={**base.optimum, "dp_seconds": dp_seconds})
     drawn_only = settings.objective == "energy_drawn"
     key = "energy_drawn_J" if drawn_only else "energy_J"
     if not plan.feasible or not settings.certify or plan.run_up_m > 0:
@@ -104,6 +124,8 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
         finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
         refinement[label] = getattr(finer, key) if finer.feasible else float("nan")
     convergence = max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J"))
+    if road.finish_m > COLLOCATION_MAX_M:
+        return _long_route(scenario, road, plan, base, refinement, convergence, key)
     collocation = collocate(scenario.robot, road, plan, scenario.simulation.window, scenario.simulation.speed_limit_mps,
                             settings.objective, settings.collocation_mesh_factor)
     tracked = {"dp_plan": _track(scenario, road, "optimum_dp_tracked", plan.position_m, plan.speed_mps, plan.voltage_V,
@@ -122,11 +144,11 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     certified = bool(collocation.success and gap is not None and gap <= 0.01 and convergence <= 0.005
                      and best_tracked is not None and _relative(best_tracked, value) <= 0.02)
     if collocation.success:
-        reported, energy_drawn, energy, time = "collocation", collocation.energy_drawn_J, collocation.energy_J, collocation.crossing_time_s
+        reported, energy_drawn, energy, crossing = "collocation", collocation.energy_drawn_J, collocation.energy_J, collocation.crossing_time_s
         peak = float(np.max(scenario.robot.motor_count * collocation.voltage_V * collocation.current_A[:-1]))
         vmax = collocation.max_speed_mps
     else:
-        reported, energy_drawn, energy, time = "dynamic programming", plan.energy_drawn_J, plan.energy_J, plan.crossing_time_s
+        reported, energy_drawn, energy, crossing = "dynamic programming", plan.energy_drawn_J, plan.energy_J, plan.crossing_time_s
         peak, vmax = base.peak_power_W, base.max_speed_mps
     record: dict[str, Any] = {
         **base.optimum,
@@ -145,6 +167,30 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     }
     summary = dataclasses.replace(
         base, energy_J=energy, energy_drawn_J=energy_drawn, energy_to_cross_J=energy, energy_drawn_to_cross_J=energy_drawn,
-        crossing_time_s=time, window_s=time, peak_power_W=peak, max_speed_mps=vmax, optimum=record,
+        crossing_time_s=crossing, window_s=crossing, peak_power_W=peak, max_speed_mps=vmax, optimum=record,
     )
     return CertifiedOptimum(plan, summary, refinement, collocation, tracked)
+
+
+def _long_route(scenario: Scenario, road: Terrain, plan: OptimalCrossing, base: RunSummary, refinement: dict[str, float],
+                convergence: float, key: str) -> CertifiedOptimum:
+    """A long route's optimum: the DP's plan, certified by the grid refinement and the tracked plan."""
+    tracked = {"dp_plan": _track(scenario, road, "optimum_dp_tracked", plan.position_m, plan.speed_mps, plan.voltage_V,
+                                 plan.current_A)}
+    run = tracked["dp_plan"]
+    tracked_value = (run.energy_drawn_to_cross_J if key == "energy_drawn_J" else run.energy_to_cross_J) if run.crossed else None
+    value = getattr(plan, key)
+    record: dict[str, Any] = {
+        **base.optimum,
+        "certified": False,
+        "reported": "dynamic programming",
+        "dynamic_programming": {**refinement, "crossing_time_s": plan.crossing_time_s,
+                                "grid_convergence_relative": convergence},
+        "collocation": {"success": False, "status": f"not attempted beyond {COLLOCATION_MAX_M:g} m"},
+        "tracked": {"dp_plan": {"crossed": run.crossed, "practicable": run.practicable,
+                                key.replace("_J", "_to_cross_J"): tracked_value, "max_speed_mps": run.max_speed_mps,
+                                "crossing_time_s": run.crossing_time_s}},
+        "gap_tracked_dp_relative": _relative(tracked_value, value),
+        "notes": base.optimum["notes"] + ["long route: certified by grid refinement and the tracked plan, not collocation"],
+    }
+    return CertifiedOptimum(plan, dataclasses.replace(base, optimum=record), refinement, None, tracked)

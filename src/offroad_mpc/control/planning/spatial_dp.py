@@ -78,6 +78,9 @@ class OptimalCrossing:
     run_up_m: float = 0.0
     run_up: "PlannedSteps | None" = None
     """The run-up backwards (distance and speed backwards, from rest at the start to rest), if any."""
+    step_energy_J: np.ndarray | None = None
+    """Per step of the crossing (the run-up's excluded): energy and energy drawn of all motors [J]."""
+    step_energy_drawn_J: np.ndarray | None = None
 
     @property
     def max_speed_mps(self) -> float:
@@ -116,8 +119,12 @@ class Road:
                 kept.append(edge)
                 previous = edge
         kept = np.asarray(kept)
-        if len(kept):
-            distance = np.min(np.abs(grid[:, None] - kept[None, :]), axis=1) if len(grid) else np.zeros(0)
+        if len(kept) and len(grid):
+            # the distance of each grid node to the nearest kept edge (both neighbours in the sorted edges)
+            after = np.searchsorted(kept, grid)
+            left = kept[np.clip(after - 1, 0, len(kept) - 1)]
+            right = kept[np.clip(after, 0, len(kept) - 1)]
+            distance = np.minimum(np.abs(grid - left), np.abs(grid - right))
             grid = grid[distance >= 0.5 * dx_m]
         nodes = np.unique(np.concatenate([[start_m], grid, kept, [end_m]]))
         keep = np.concatenate([[True], np.diff(nodes) > 0.01 * dx_m])
@@ -301,14 +308,14 @@ def _boundary_speed(c, load, ds, target, v_max, strongest):
 
 @njit(cache=True)
 def _backward(c, steps, slopes, speeds, dv, v_max, drawn_only, multiplier, count, refinements, terminal, terminal_low, terminal_high,
-              values, low_v, low_value, high_v, high_value):
+              terminal_low_value, terminal_high_value, values, low_v, low_value, high_v, high_value):
     """Fill ``values[j, i]`` (``N + 1`` x nodes) and the feasibility boundaries of every position."""
     n_steps = steps.shape[0]
     m = speeds.shape[0]
     values[n_steps, :] = terminal
     low_v[n_steps], high_v[n_steps] = terminal_low, terminal_high
-    low_value[n_steps] = _node_or(terminal, speeds, dv, terminal_low)
-    high_value[n_steps] = _node_or(terminal, speeds, dv, terminal_high)
+    low_value[n_steps] = terminal_low_value
+    high_value[n_steps] = terminal_high_value
     for j in range(n_steps - 1, -1, -1):
         ds = steps[j]
         load = tr.load_torque(c, slopes[j])
@@ -459,8 +466,13 @@ class SpatialPlanner:
         return self.objective == "energy_drawn"
 
     def values(self, road: Road, multiplier: float = 0.0, terminal: np.ndarray | None = None,
-               terminal_speed_max_mps: float | None = None) -> ValueFunction:
-        """The value function on ``road`` with ``terminal`` values at its end (default 0: free end speed)."""
+               terminal_speed_max_mps: float | None = None,
+               boundary: tuple[float, float, float, float] | None = None) -> ValueFunction:
+        """The value function on ``road`` with ``terminal`` values at its end (default 0: free end speed).
+
+        ``boundary``: the terminal's feasible interval and the values on its ends, ``(low_speed,
+        low_value, high_speed, high_value)``, when the terminal is another value function's first
+        row (default: the interval of its finite nodes)."""
         steps = len(road.slope_rad)
         m = len(self.speeds)
         final = np.zeros(m) if terminal is None else np.asarray(terminal, dtype=float).copy()
@@ -471,13 +483,18 @@ class SpatialPlanner:
         finite = np.flatnonzero(np.isfinite(final))
         if len(finite) == 0:
             raise InputError("planner: the terminal values admit no speed")
-        low = float(self.speeds[finite[0]])
-        high = min(high, float(self.speeds[finite[-1]]))
+        if boundary is None:
+            low = float(self.speeds[finite[0]])
+            high = min(high, float(self.speeds[finite[-1]]))
+            low_value = float(_node_or(final, self.speeds, self.dv, low))
+            high_value = float(_node_or(final, self.speeds, self.dv, high))
+        else:
+            low, low_value, high, high_value = (float(b) for b in boundary)
         values = np.empty((steps + 1, m))
         arrays = [np.empty(steps + 1) for _ in range(4)]
         _backward(self._constants, np.ascontiguousarray(road.steps_m), np.ascontiguousarray(road.slope_rad), self.speeds,
-                  self.dv, self.speed_limit, self.drawn_only, float(multiplier), self.controls, self.refinements, final, low, high, values,
-                  arrays[0], arrays[1], arrays[2], arrays[3])
+                  self.dv, self.speed_limit, self.drawn_only, float(multiplier), self.controls, self.refinements, final, low, high,
+                  low_value, high_value, values, arrays[0], arrays[1], arrays[2], arrays[3])
         return ValueFunction(road, float(multiplier), values, arrays[0], arrays[1], arrays[2], arrays[3])
 
     def plan(self, value: ValueFunction, start_speed_mps: float) -> PlannedSteps | None:
@@ -505,6 +522,11 @@ class SpatialPlanner:
         arrays = [np.concatenate([a[j:j + 1], a[j:]]) for a in (value.values, value.low_speed, value.low_value,
                                                                value.high_speed, value.high_value)]
         return self.plan(ValueFunction(tail, value.multiplier, *arrays), speed_mps)
+
+    def value_at(self, value: ValueFunction, node: int, speed_mps: float) -> float:
+        """``V`` at the road's node ``node`` and a speed between the grid's nodes (inf if infeasible)."""
+        return float(_interpolate(value.values[node], self.speeds, self.dv, value.low_speed[node], value.low_value[node],
+                                  value.high_speed[node], value.high_value[node], float(speed_mps)))
 
     def best_control(self, value: ValueFunction, node: int, slope_rad: float, ds: float, speed_mps: float
                      ) -> tuple[float, float, int]:
@@ -661,5 +683,5 @@ def optimal_crossing(
         energy_J=float(np.sum(crossing.energy_J) + (np.sum(back.energy_J) if back is not None else 0.0)),
         energy_drawn_J=float(np.sum(crossing.energy_drawn_J) + (np.sum(back.energy_drawn_J) if back is not None else 0.0)),
         crossing_time_s=legs.time_s, time_multiplier=multiplier, feasible=feasible, notes=notes, run_up_m=run_up,
-        run_up=back, **common,
+        run_up=back, step_energy_J=crossing.energy_J, step_energy_drawn_J=crossing.energy_drawn_J, **common,
     )
