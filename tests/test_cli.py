@@ -3,11 +3,15 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.scenario import Scenario
+
+PROJECT = Path(__file__).resolve().parents[1]
 
 
 def cli(*arguments, cwd=None):
@@ -167,3 +171,34 @@ def test_usage_errors_exit_2_without_traceback(arguments):
     result = cli(*arguments)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr and "│" not in result.stderr.splitlines()[-1]
+
+
+def test_named_route_runs_from_the_command_line_with_sections(tmp_path):
+    result = cli("run", "--config", str(PROJECT / "scenarios" / "route_1km.toml"), "--terrain", "route:iso-c-ditches,length=40",
+                 "--duration", "30", "--scheme", "open_loop_voltage", "--output", str(tmp_path), "-q")
+    assert result.returncode == 0, result.stderr
+    lines = (tmp_path / "sections.csv").read_text().splitlines()
+    assert lines[0].startswith("scheme,section,kind,start_m,end_m")
+    features = [line for line in lines[1:] if ",feature," in line]
+    assert len(features) == 3 and all(",True," in line for line in features)
+    run = json.loads((tmp_path / "summary.json").read_text())["runs"][0]
+    assert [row["kind"] for row in run["sections"]].count("feature") == 3
+
+
+def test_raster_without_crs_and_gpx_without_elevations_exit_2(tmp_path):
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+
+    with rasterio.open(tmp_path / "nocrs.tif", "w", driver="GTiff", height=20, width=20, count=1, dtype="float64",
+                       transform=from_origin(0.0, 20.0, 1.0, 1.0)) as sink:
+        sink.write(np.zeros((20, 20)), 1)
+    (tmp_path / "noele.gpx").write_text(
+        '<?xml version="1.0"?><gpx version="1.1" creator="test" xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>'
+        '<trkpt lat="36.0" lon="-84.0"></trkpt><trkpt lat="36.001" lon="-84.0"></trkpt></trkseg></trk></gpx>')
+    for terrain, needle in (("dem:nocrs.tif,route=2 2;10 10", "the raster has no CRS"),
+                            ("gpx:noele.gpx", "the track has no elevations")):
+        result = cli("run", "--terrain", terrain, "--scheme", "open_loop_voltage", "--output", str(tmp_path / "out"), "-q",
+                     "--no-figures", cwd=tmp_path)
+        assert result.returncode == 2
+        assert needle in result.stderr and "Traceback" not in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1

@@ -11,7 +11,11 @@ gives that current at mid-period speed.
 
 * **What lies beyond the window** is taken as level road to the finish: the terminal cost at the
   window's end is the planner's cost-to-go of that level road (so a plan never coasts to a stop at
-  the end of what it can see: stopping would cost the energy of starting again).
+  the end of what it can see: stopping would cost the energy of starting again). The level road is
+  planned over the route's length but at most :data:`LEVEL_CAP_M`: on level road the cost-to-go
+  from further away is that of the cap plus a cruise cost per metre, the same for every speed
+  (the plan from any speed has settled to the cruise speed well within the cap), so the cost of
+  a re-plan is bounded by the window, not by the route. It is kept per time multiplier.
 * **Re-planning**: the cost-to-go is recomputed from the robot's grid position when the window's
   end has moved by ``replan_distance_m`` (or the map changed); with the finish in view it does not
   change, and every control period is one minimisation from the measured state.
@@ -44,6 +48,19 @@ from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.physics import laws
 from offroad_mpc.physics.plant import Converter
+
+
+LEVEL_CAP_M = 30.0
+"""The level road beyond the window is planned over at most this length [m]; further away, its
+cost-to-go is extrapolated by the cruise cost per metre. On the X80 the cost-to-go of 30 m of
+level road, relative to its least value, is within 0.11 J of that of 60 m at every speed (5 cm x
+0.04 m/s grid; 4 J apart for 9.4 m: the kinetic energy is worth less when the road ends soon)."""
+
+STOPPED_MPS = 1e-3
+"""Below this ground speed the robot counts as at rest (re-planned every period) [m/s]."""
+
+LEVEL_CACHE = 8
+"""Level-road value functions kept (one per time multiplier met in deadline searches)."""
 
 
 class EconomicMPC(Controller):
@@ -83,6 +100,8 @@ class EconomicMPC(Controller):
         self._constants = tr.robot_constants(params)
         if name:
             self.name = name
+        # the level road's value functions depend on the robot and the grid only: kept across runs
+        self._levels: dict[tuple[float, float], tuple[ValueFunction, float]] = {}
         self.reset()
 
     @property
@@ -92,8 +111,6 @@ class EconomicMPC(Controller):
     def reset(self) -> None:
         self._value: ValueFunction | None = None
         self._window_end = -np.inf
-        self._level: ValueFunction | None = None
-        self._level_multiplier = np.nan
         self._road_key: object = None
         self.multiplier = 0.0
         self.replans = 0
@@ -106,26 +123,68 @@ class EconomicMPC(Controller):
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
 
+    def engage(self) -> None:
+        """Plan afresh from the next measurement (a supervisor hands over to this controller);
+        the time multiplier, the counters and the level-road terminal costs are kept."""
+        self._value = None
+        self._window_end = -np.inf
+        self.phase = "cross"
+
     # ------------------------------------------------------------------ planning
     def _terrain(self, preview: Preview, measurement: Measurement) -> Terrain:
         if preview.road_indexing == "time":
             return preview.terrain_as_planned(measurement.time_s, measurement.position_m, self.params.rated_speed_mps)
         return preview.terrain
 
+    def _level(self, length_m: float = LEVEL_CAP_M) -> tuple[ValueFunction, float]:
+        """The level road's value function over ``length_m`` (at most :data:`LEVEL_CAP_M`) and its
+        cruise cost [J/m] at the current multiplier."""
+        cap = max(min(float(length_m), LEVEL_CAP_M), 4 * self.planner.dx)
+        key = (self.multiplier, cap)
+        cached = self._levels.get(key)
+        if cached is None:
+            road = Road.of(Terrain.from_segments([(cap, 0.0)], name="level"), 0.0, cap, self.planner.dx)
+            value = self.planner.values(road, self.multiplier)
+            # the cruise cost per metre: the growth of the least cost-to-go over the first half of the cap
+            half = int(np.searchsorted(road.position_m, 0.5 * cap))
+            cruise = (np.min(value.values[0]) - np.min(value.values[half])) / road.position_m[half]
+            if len(self._levels) >= LEVEL_CACHE:
+                self._levels.pop(next(iter(self._levels)))
+            self._levels[key] = cached = (value, float(cruise))
+        return cached
+
+    def cruise_speed_mps(self) -> float:
+        """The speed the planner holds on long level road at the current multiplier [m/s]: the
+        fixed point of its best step on level road with :data:`LEVEL_CAP_M` still to go."""
+        level, _ = self._level()
+        dx = self.planner.dx
+        load = tr.load_torque(self._constants, 0.0)
+        speed = self.params.rated_speed_mps
+        for _ in range(10_000):
+            _, control, kind = self.planner.best_control(level, 1, 0.0, dx, speed)
+            if not np.isfinite(control):
+                break
+            if kind == 1:
+                after = tr.transition_at_voltage(self._constants, load, dx, speed, control, self.planner.speed_limit)[0]
+            else:
+                after = tr.transition(self._constants, load, dx, speed, control)[0]
+            if not np.isfinite(after) or abs(after - speed) < 1e-7:
+                break
+            speed = float(after)
+        return speed
+
     def _terminal(self, terrain: Terrain, window_end: float) -> np.ndarray | None:
         """Cost-to-go at the window's end: that of level road from there to the finish (None at the finish)."""
         rest = terrain.finish_m - window_end
         if rest <= 1e-9:
             return None
-        level = self._level
-        if level is None or level.road.position_m[-1] < rest - 1e-9 or self._level_multiplier != self.multiplier:
-            length = max(rest, terrain.finish_m)
-            level_road = Road.of(Terrain.from_segments([(length, 0.0)], name="level"), 0.0, length, self.planner.dx)
-            self._level = level = self.planner.values(level_road, self.multiplier)
-            self._level_multiplier = self.multiplier
-        # the level road's value at the position with ``rest`` still to go, between its nodes
-        position = level.road.position_m[-1] - rest
-        j = int(np.clip(np.searchsorted(level.road.position_m, position) , 0, len(level.road.position_m) - 1))
+        level, cruise = self._level(terrain.finish_m)
+        positions = level.road.position_m
+        if rest >= positions[-1]:
+            # beyond the cap: the cap's values plus the same cruise cost for every speed
+            return level.values[0] + cruise * (rest - positions[-1])
+        # the level road's value at the node with ``rest`` still to go
+        j = int(np.clip(np.searchsorted(positions, positions[-1] - rest), 0, len(positions) - 1))
         return level.values[j]
 
     def _start(self, measurement: Measurement, preview: Preview, terrain: Terrain) -> None:
@@ -222,7 +281,10 @@ class EconomicMPC(Controller):
             self.phase = "cross"
         x = measurement.position_m
         sees_finish = self._window_end >= terrain.finish_m - 1e-9
-        if (key != self._road_key or preview.road_indexing == "time"
+        # at rest short of the finish the window does not move: re-plan anyway, so that the deadline
+        # is checked (a plan that creeps to rest where time is free would otherwise stay there)
+        stopped = abs(measurement.ground_speed_mps) < STOPPED_MPS and x < terrain.finish_m
+        if (key != self._road_key or preview.road_indexing == "time" or stopped
                 or (not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance)):
             self._road_key = key
             self._replan(measurement, preview, terrain)
@@ -296,6 +358,7 @@ class EconomicMPC(Controller):
             "infeasible_steps": self.infeasible_steps,
             "run_up_m": self.run_up_m,
             "decision": self.decision,
+            "terminal_level_road_m": float(max((value.road.position_m[-1] for value, _ in self._levels.values()), default=0.0)),
             "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
             "replan_time_max_ms": float(np.max(self.replan_times) * 1e3) if self.replan_times else None,
         }

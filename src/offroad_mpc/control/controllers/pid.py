@@ -129,6 +129,13 @@ class SpeedPID(Controller):
         self._previous_error = error
         return limited
 
+    def track(self, output: float, error: float) -> None:
+        """Bumpless take-over: set the state so that the loop's output is ``output`` [V or A] at the
+        speed error ``error`` [rad/s] (the integrator takes the difference, the derivative restarts)."""
+        self._integral = float(output) - self.kp * float(error)
+        self._derivative = 0.0
+        self._previous_error = float(error)
+
     def step(self, measurement: Measurement, preview: Preview) -> float:
         return self.update(self.reference_rad_s - measurement.motor_speed_rad_s)
 

@@ -21,8 +21,10 @@ from offroad_mpc.control.controllers.open_loop import ConstantCommand
 from offroad_mpc.control.controllers.pid import SpeedPID
 from offroad_mpc.control.controllers.preview_mpc import MPCCurrent, MPCVoltage
 from offroad_mpc.control.controllers.schedule_replay import ScheduleReplay
+from offroad_mpc.control.controllers.supervisory import Supervisory
 from offroad_mpc.core.errors import InputError, input_error_from_validation
 from offroad_mpc.core.params import RobotParams
+from offroad_mpc.core.routes import FEATURE_MERGE_M, FEATURE_SLOPE_DEG
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.schedule import Schedule
 from offroad_mpc.physics.plant import Converter
@@ -212,6 +214,26 @@ def _economic_mpc(scenario: Scenario, values: dict[str, Any]) -> Controller:
                        speed_margin_mps=s.speed_margin_mps, window_s=sim.window, replan_distance_m=s.replan_distance_m)
 
 
+class SupervisorySettings(_Settings):
+    """Thesis Figure 6-1: the tuned PID on benign ground, the economic MPC (with its own
+    ``[schemes.economic_mpc]`` settings) near features."""
+
+    feature_slope_deg: float = Field(FEATURE_SLOPE_DEG, gt=0, le=89, description="a feature is steeper than this")
+    merge_m: float = Field(FEATURE_MERGE_M, ge=0, le=1e4, description="steep stretches closer than this are one")
+    lead_m: float | None = Field(None, ge=0, le=1e4, description="hand over this far before a feature (default: the preview distance)")
+    exit_m: float = Field(1.0, ge=0, le=1e4, description="hand back this far past a feature")
+    transfer_rate_V_per_s: float = Field(10.0, gt=0, le=1e6, description="fastest voltage change after a switch")
+
+
+def _supervisory(scenario: Scenario, values: dict[str, Any]) -> Controller:
+    s = _validated(SupervisorySettings, "supervisory", values)
+    record = tuned_pid_record()
+    pid_values = {"anti_windup": "clamping", **record["gains"]}
+    speed_loop = _speed_pid("speed_loop", scenario.robot, _validated(SpeedPIDSettings, "pid_voltage_tuned", pid_values))
+    economic = _economic_mpc(scenario, scenario.schemes.get("economic_mpc", {}))
+    return Supervisory(speed_loop, economic, s.feature_slope_deg, s.merge_m, s.lead_m, s.exit_m, s.transfer_rate_V_per_s)
+
+
 class ScheduleSettings(_Settings):
     """Replay of a distance-indexed schedule file (``offroad-mpc schedule`` writes them)."""
 
@@ -244,8 +266,10 @@ SCHEMES: dict[str, SchemeFactory] = {
 
 OPTIONAL_SCHEMES: dict[str, SchemeFactory] = {
     "schedule": _schedule,
+    "supervisory": _supervisory,
 }
-"""Schemes that need settings (a file) and are run only when asked for."""
+"""Schemes run only when asked for: ``schedule`` needs a file, ``supervisory`` is for long routes
+(on a short ditch it is the economic MPC from the start)."""
 
 
 def build_controller(scheme: str, scenario: Scenario, settings: dict[str, Any] | None = None) -> Controller:
