@@ -19,6 +19,7 @@ from offroad_mpc.physics.log_layout import SATURATED
 from offroad_mpc.physics.plant import build_plant
 from offroad_mpc.sim.runner import run_scheme
 from offroad_mpc.sim.simulate import simulate
+from offroad_mpc.sim.summary import summarize
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "route_1km.toml"
 
@@ -118,6 +119,11 @@ def test_per_period_log_keeps_the_energies_and_the_summary(short_scenario):
     assert b.saturation_time_s == pytest.approx(a.saturation_time_s, abs=1e-9) and a.saturation_time_s > 1.0
     assert b.final_position_m == a.final_position_m
     assert b.energy_balance_residual < 5e-3
+    # rows every 0.1 s (five periods): the same ends, saturated time kept
+    sparse = simulate(build_plant(scenario), build_controller("open_loop_voltage", scenario), 6.0, log_rows="period",
+                      log_every_s=0.1)
+    assert len(sparse.log) == 61 and np.array_equal(sparse.log[-1, others], full.trajectory.log[-1, others])
+    assert summarize(sparse, scenario.simulation).saturation_time_s == pytest.approx(a.saturation_time_s, abs=1e-9)
 
 
 def test_sections_add_up_to_the_crossing(short_scenario):
@@ -131,19 +137,21 @@ def test_sections_add_up_to_the_crossing(short_scenario):
 
 
 def test_supervisory_switches_without_a_voltage_jump(short_scenario):
-    result = run_scheme(short_scenario, "supervisory")
-    summary = result.summary
+    # every 1 ms period logged (the runner logs one row per 20 ms control period)
+    trajectory = simulate(build_plant(short_scenario), build_controller("supervisory", short_scenario),
+                          short_scenario.simulation.duration_s, log_rows="period")
+    summary = summarize(trajectory, short_scenario.simulation)
     settings = summary.controller
     assert summary.crossed and summary.practicable
     # hand-over before each ditch and the finish, hand-back after each ditch
     assert settings["switches"] >= 4
-    command = result.trajectory.command
-    time_s = result.trajectory.time_s
+    command = trajectory.command
+    time_s = trajectory.time_s
     bound = settings["transfer_rate_V_per_s"] * settings["period_s"]
     for switch in settings["switch_times_s"]:
         row = int(np.searchsorted(time_s, switch + 1e-9))  # the command of the period that starts at the switch
         assert abs(command[row] - command[row - 1]) <= bound + 1e-12
     # against the jump the economic MPC alone would have made at a hand-over (without the transfer)
-    economic = result.summary.controller["economic_mpc"]
+    economic = settings["economic_mpc"]
     assert economic["replans"] > 0
     assert settings["speed_loop_steps"] > 0 and settings["economic_steps"] > 0

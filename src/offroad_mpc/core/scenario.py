@@ -138,7 +138,8 @@ class SimulationSettings(BaseModel):
     )
     log_interval_s: float = Field(0.005, gt=0, le=1.0, description="time step of the exported time series")
     log_rows: Literal["substep", "period"] = Field(
-        "substep", description="log one row per integration sub-step, or per control period (long routes)")
+        "substep", description="log one row per integration sub-step, or per control period (long routes; "
+                               "controllers faster than control_period_s: one row per control_period_s)")
     speed_limit_mps: float = Field(3.0, gt=0, le=100, description="practicability limit on ground speed; the planners keep it")
     stall_speed_fraction: float = Field(0.01, gt=0, lt=1)
     stall_duration_s: float = Field(0.5, gt=0, le=3600)

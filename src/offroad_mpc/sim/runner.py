@@ -40,8 +40,9 @@ def run_scheme(
     """Simulate one named scheme on the scenario (its road unless ``terrain`` is given)."""
     road = terrain or scenario.build_terrain()
     controller = build_controller(scheme, scenario)
-    trajectory = simulate(build_plant(scenario, road), controller, scenario.simulation.duration_s, progress,
-                          scenario.simulation.log_rows)
+    sim = scenario.simulation
+    trajectory = simulate(build_plant(scenario, road), controller, sim.duration_s, progress, sim.log_rows,
+                          sim.control_period_s)
     sig = signals(trajectory)
     return RunResult(scheme, trajectory, sig, summarize(trajectory, scenario.simulation, sig))
 

@@ -65,14 +65,16 @@ def simulate(
     duration_s: float,
     progress: Callable[[float], None] | None = None,
     log_rows: LogRows = "substep",
+    log_every_s: float | None = None,
 ) -> Trajectory:
     """Run ``controller`` on ``plant`` from rest at the start of the road for ``duration_s``.
 
     The controller is called every ``controller.period_s`` with the measurement at that instant
     and the road map; its command is held on the converter in between; the wall time spent in its
     steps is ``controller_settings["compute_s"]`` [s]. ``log_rows = "period"``
-    keeps one log row per control period (memory and the later signal computations fall by the
-    number of sub-steps per period; the integration is the same).
+    keeps one log row per control period, or per ``log_every_s`` (rounded to whole periods) where
+    that is longer (memory and the later signal computations fall by the number of sub-steps per
+    row; the integration is the same; ``saturated`` is then the fraction of the row's interval).
 
     Raises
     ------
@@ -93,9 +95,11 @@ def simulate(
     if log_rows not in ("substep", "period"):
         raise InputError(f"log_rows = {log_rows!r} is invalid: use 'substep' or 'period'")
     per_period = log_rows == "period"
-    rows = periods * (1 if per_period else substeps) + 1
+    stride = max(1, int(round((log_every_s or 0.0) / controller.period_s))) if per_period else 1
+    rows = (math.ceil(periods / stride) if per_period else periods * substeps) + 1
     log = plant.new_log(rows)
     scratch = plant.new_log(substeps + 1) if per_period else log
+    saturated_s = 0.0
     command = np.zeros(rows)
     log[0, :] = 0.0
     log[0, SLOPE] = plant.terrain.slope_at(0.0)
@@ -124,12 +128,15 @@ def simulate(
         if not math.isfinite(value):
             raise ControllerError(f"{controller.name} returned a non-finite command {value!r} at t = {time_s:g} s")
         if per_period:
-            saturated_s = plant.advance(state, time_s, controller.manipulated_variable, float(value), substeps, scratch,
-                                        1, energies)
-            log[1 + k] = scratch[substeps]
-            log[1 + k, SATURATED] = saturated_s / controller.period_s
-            command[1 + k] = value
+            saturated_s += plant.advance(state, time_s, controller.manipulated_variable, float(value), substeps, scratch,
+                                         1, energies)
             voltage = float(scratch[substeps, VOLTAGE])
+            if (k + 1) % stride == 0 or k == periods - 1:
+                row = 1 + k // stride
+                log[row] = scratch[substeps]
+                log[row, SATURATED] = saturated_s / (scratch[substeps, TIME] - log[row - 1, TIME])
+                command[row] = value
+                saturated_s = 0.0
         else:
             row = 1 + k * substeps
             plant.advance(state, time_s, controller.manipulated_variable, float(value), substeps, log, row, energies)
