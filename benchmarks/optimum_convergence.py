@@ -57,15 +57,27 @@ def main() -> None:
             rows.append({"refined": key, "value": value, "energy_drawn_J": result.energy_drawn_J, "seconds": seconds})
             print(f"| {key} | {value:g} | {result.energy_drawn_J:.4f} | {change:+.2%} | {seconds:.2f} |")
     report["dp_refinement"] = rows
+    # the position step at a fine speed step: the interpolation in kinetic energy loses a little at
+    # every step, so at dv 0.02 m/s a finer dx accumulates more of it; with dv fine, dx converges
+    print("\n## DP on the default ditch, position step refined at dv 0.005 m/s\n")
+    print("| dx [m] | energy drawn to cross [J] | time [s] |\n|---|---|---|")
+    fine = []
+    for value in (0.04, 0.02, 0.01, 0.005):
+        result, seconds = dp(params, ditch, dx_m=value, dv_mps=0.005)
+        fine.append({"dx_m": value, "dv_mps": 0.005, "energy_drawn_J": result.energy_drawn_J, "seconds": seconds})
+        print(f"| {value:g} | {result.energy_drawn_J:.4f} | {seconds:.2f} |")
+    report["dp_dx_at_fine_dv"] = fine
     print("\n## Collocation of the full model (from the base DP plan)\n")
-    print("| intervals per m | intervals | energy drawn [J] | smoothing 1e-2 -> 1e-3 change | time [s] |\n|---|---|---|---|---|")
+    print("| mesh factor (DP intervals split) | intervals | energy drawn [J] | smoothing / 10 change | time [s] |\n|---|---|---|---|---|")
     rows = []
-    for density in (10, 20, 40, 80):
-        result = collocate(params, ditch, base, 14.0, 3.0, intervals_per_m=density)
+    for factor in (1, 2, 4, 8):
+        result = collocate(params, ditch, base, 14.0, 3.0, mesh_factor=factor, refinements=1)
         levels = [level["energy_drawn_J"] for level in result.refined]
-        rows.append({"intervals_per_m": density, "energy_drawn_J": result.energy_drawn_J, "smoothing": levels,
-                     "seconds": result.solve_time_s})
-        print(f"| {density} | {result.intervals} | {result.energy_drawn_J:.4f} | {levels[-1] / levels[0] - 1:+.1e} | {result.solve_time_s:.2f} |")
+        change = levels[-1] / levels[0] - 1 if len(levels) > 1 else float("nan")
+        rows.append({"mesh_factor": factor, "intervals": result.intervals, "energy_drawn_J": result.energy_drawn_J,
+                     "success": result.success, "smoothing": levels, "seconds": result.solve_time_s})
+        print(f"| {factor} | {result.intervals} | {result.energy_drawn_J:.4f}{'' if result.success else ' (not converged)'} | "
+              f"{change:+.1e} | {result.solve_time_s:.2f} |")
     report["collocation_refinement"] = rows
     times = []
     for _ in range(3):
