@@ -38,6 +38,8 @@ from offroad_mpc.report.outputs import (
     write_time_series,
 )
 from offroad_mpc.report.render import FigureWriter, render_run_figures
+from offroad_mpc.report.run_report import write_run_report
+from offroad_mpc.report.study_html import write_study_html
 from offroad_mpc.report.study_report import write_report
 from offroad_mpc.robot.compare import compare
 from offroad_mpc.robot.identify import identify as run_identification
@@ -115,6 +117,7 @@ def run(
     road_indexing: Annotated[Optional[str], typer.Option(help="position (physical, default) or time (thesis reproduction aid)")] = None,
     rig: Annotated[Optional[str], typer.Option(help="an experiment of the thesis: rig-47-13 or rig-30 (duty 0.6)")] = None,
     figures: Annotated[bool, typer.Option(help="write the PNG figures")] = True,
+    report: Annotated[bool, typer.Option(help="write report.html, the interactive report (open it in a browser)")] = True,
     workers: Annotated[int, typer.Option(min=1, max=64, help="processes to run schemes in parallel")] = 2,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress, no table")] = False,
 ) -> None:
@@ -151,6 +154,8 @@ def run(
         scenario_record["rig"] = {"name": rig, **{k: v for k, v in RIGS[rig].items() if k != "segments"}}
     records = [s.to_record() for s in summaries]
     write_summary(scenario_record, records, output / "summary.json")
+    if report:
+        write_run_report(output / "report.html", output / "summary.json", results, road, optimum)
     if figures:
         render_run_figures(results, road, scenario, output, optimum, per_run=False)
     if not quiet:
@@ -489,10 +494,11 @@ def fit(
 @app.command()
 def report(
     store: Annotated[Path, typer.Option(help="SQLite results store written by sweep")] = Path("results/sweep.sqlite"),
-    output: Annotated[Path, typer.Option(help="directory for study_report.md and its figures")] = Path("results"),
+    output: Annotated[Path, typer.Option(help="directory for study_report.md, study_report.html and the figures")] = Path("results"),
     metric: Annotated[str, typer.Option(help="summary metric")] = "energy_J",
 ) -> None:
-    """A Markdown report of a study: where each controller crosses, energy against horizon, surfaces."""
+    """A Markdown and an interactive HTML report of a study: where each controller crosses, energy
+    against horizon, surfaces, Table 5-1."""
     if not store.exists():
         raise InputError(f"--store {store}: no such results store; run offroad-mpc sweep first")
     with ResultStore(store) as results:
@@ -500,7 +506,8 @@ def report(
     if not rows:
         raise InputError(f"--store {store}: the store holds no runs")
     path = write_report(rows, output, metric)
-    stdout.print(f"report written to {path}")
+    page = write_study_html(rows, output / "study_report.html", metric)
+    stdout.print(f"report written to {path} and {page}")
 
 
 @app.command()

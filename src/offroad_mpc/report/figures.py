@@ -14,6 +14,8 @@ import numpy as np  # noqa: E402
 
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing  # noqa: E402
 from offroad_mpc.robot.compare import Comparison  # noqa: E402
+from offroad_mpc.report.decimate import display_indices  # noqa: E402
+from offroad_mpc.report.palette import BLUE, GROUND, NO, VERMILLION, look  # noqa: E402
 from offroad_mpc.studies.fit import SurfaceFit  # noqa: E402
 
 PANELS: tuple[tuple[str, str, str], ...] = (
@@ -29,28 +31,39 @@ PANELS: tuple[tuple[str, str, str], ...] = (
     ("electromagnetic_torque_Nm", "(j) electromagnetic torque T_em", "N m"),
 )
 
-SCHEME_COLOURS = {
-    "open_loop_voltage": "#7f7f7f",
-    "open_loop_current": "#bcbd22",
-    "pid_voltage": "#d62728",
-    "pid_voltage_tuned": "#ff7f0e",
-    "p_current": "#9467bd",
-    "mpc_voltage": "#1f77b4",
-    "mpc_current": "#17becf",
-    "economic_mpc": "#2ca02c",
-    "optimum": "#000000",
+PANEL_SHORT = {
+    "slope_deg": "α",
+    "load_torque_Nm": "T_mech",
+    "motor_speed_rad_s": "ω",
+    "output_power_per_wheel_W": "P_out",
+    "normalized_acceleration": "ξ",
+    "armature_voltage_V": "V_a",
+    "armature_current_A": "I_a",
+    "back_emf_V": "E_a",
+    "input_power_per_motor_W": "P_in",
+    "electromagnetic_torque_Nm": "T_em",
 }
+"""The symbol of each panel's quantity, for axis titles such as ``V_a [V]``."""
+
+ENERGY_FLOOR_J = 0.05
+"""Lower end of the logarithmic energy axis [J]: the cumulative energy of every run starts at 0."""
 
 
-def _decimate(signal: Mapping[str, np.ndarray], points: int = 2000) -> slice:
-    step = max(1, len(signal["time_s"]) // points)
-    return slice(None, None, step)
+def _decimate(signal: Mapping[str, np.ndarray], key: str) -> np.ndarray:
+    return display_indices(signal[key], 1000)
+
+
+def _plot(axis, x: np.ndarray, y: np.ndarray, scheme: str, label: str | None = None, **extra) -> None:
+    """Draw one scheme's trace in its look (colour, dash, width)."""
+    style = look(scheme)
+    axis.plot(x, y, color=style.colour, ls=style.matplotlib_dash, lw=style.matplotlib_width, label=label, **extra)
 
 
 def _draw_ground(axis, elevation: tuple[np.ndarray, np.ndarray]) -> None:
     """Shade the road profile behind ``axis`` on a twin elevation axis."""
     ground = axis.twinx()
-    ground.fill_between(elevation[0], elevation[1], elevation[1].min() - 0.05, color="#d9c8a9", alpha=0.5, lw=0)
+    ground.fill_between(elevation[0], elevation[1], elevation[1].min() - 0.05, color=GROUND, alpha=0.5, lw=0,
+                        label="road profile (elevation, right axis)")
     ground.set_ylabel("elevation [m]", fontsize=8, color="#8c6d31")
     ground.tick_params(labelsize=8)
     axis.set_zorder(ground.get_zorder() + 1)
@@ -64,21 +77,22 @@ def ten_panel_figure(
     crossing_time_s: float | None = None,
 ) -> Path:
     """Write the thesis-style figure (a)-(j) of one run, with the finish time marked."""
-    cut = _decimate(signal)
-    t = signal["time_s"][cut]
     # fixed margins: constrained layout would double the rendering time of ``offroad-mpc run``
     figure, axes = plt.subplots(5, 2, figsize=(11, 12), sharex=True)
-    figure.subplots_adjust(left=0.07, right=0.98, bottom=0.05, top=0.94, hspace=0.32, wspace=0.18)
+    figure.subplots_adjust(left=0.08, right=0.98, bottom=0.07, top=0.94, hspace=0.32, wspace=0.2)
     for axis, (key, label, unit) in zip(axes.flat, PANELS):
-        axis.plot(t, signal[key][cut], lw=1.0, color="#1f77b4")
+        cut = _decimate(signal, key)
+        axis.plot(signal["time_s"][cut], signal[key][cut], lw=1.0, color=BLUE, label="run")
         axis.set_title(label, fontsize=9, loc="left")
-        axis.set_ylabel(unit, fontsize=8)
+        axis.set_ylabel(f"{PANEL_SHORT[key]} [{unit}]", fontsize=8)
         axis.grid(alpha=0.3)
         axis.tick_params(labelsize=8)
         if crossing_time_s is not None:
-            axis.axvline(crossing_time_s, color="#2ca02c", lw=0.8, ls="--")
+            axis.axvline(crossing_time_s, color="k", lw=0.8, ls="--", label="crosses the finish")
     for axis in axes[-1]:
         axis.set_xlabel("time [s]", fontsize=8)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
     figure.suptitle(title, fontsize=11)
     figure.savefig(path, dpi=90)
     plt.close(figure)
@@ -92,37 +106,76 @@ def overlay_figure(
     speed_limit_mps: float,
     title: str,
     path: Path,
+    crossings: Mapping[str, tuple[float, float]] | None = None,
 ) -> Path:
-    """Compare schemes: speed over position (with the ditch drawn), voltage, current and energy."""
-    figure, axes = plt.subplots(2, 2, figsize=(12, 8))
-    figure.subplots_adjust(left=0.06, right=0.94, bottom=0.07, top=0.92, hspace=0.3, wspace=0.28)
+    """Compare schemes: speed over position (with the ditch drawn), energy drawn, voltage and current.
+
+    Parameters
+    ----------
+    runs : sequence of (str, mapping)
+        ``(scheme, signals)``; signals hold ``time_s``, ``position_m``, ``speed_mps``,
+        ``energy_drawn_J`` (all motors), ``armature_voltage_V`` and ``armature_current_A``.
+    elevation : (numpy.ndarray, numpy.ndarray)
+        Road profile: position [m] and elevation [m].
+    finish_m, speed_limit_mps : float
+        The finish line [m] and the speed limit [m/s], drawn as reference lines.
+    title : str
+        Figure title.
+    path : pathlib.Path
+        PNG file to write.
+    crossings : mapping of str to (float, float), optional
+        ``scheme -> (crossing time [s], energy drawn to cross [J])``, marked on the energy curves.
+
+    Notes
+    -----
+    The energy drawn is plotted on a logarithmic axis (from :data:`ENERGY_FLOOR_J`): a stalled run
+    draws hundreds of joules, the terrain-aware schemes a few, and a linear axis would flatten the
+    latter into its baseline. One legend below the panels names every trace and reference line.
+    """
+    figure, axes = plt.subplots(2, 2, figsize=(12, 9))
+    figure.subplots_adjust(left=0.06, right=0.94, bottom=0.16, top=0.93, hspace=0.3, wspace=0.28)
     speed_axis, energy_axis, voltage_axis, current_axis = axes.flat
     _draw_ground(speed_axis, elevation)
+    crossings = crossings or {}
     for name, signal in runs:
-        cut = _decimate(signal)
-        colour = SCHEME_COLOURS.get(name)
-        speed_axis.plot(signal["position_m"][cut], signal["speed_mps"][cut], lw=1.2, label=name, color=colour)
-        energy_axis.plot(signal["time_s"][cut], signal["energy_J"][cut], lw=1.2, label=name, color=colour)
-        voltage_axis.plot(signal["time_s"][cut], signal["armature_voltage_V"][cut], lw=0.9, label=name, color=colour)
-        current_axis.plot(signal["time_s"][cut], signal["armature_current_A"][cut], lw=0.9, label=name, color=colour)
-    speed_axis.axvline(finish_m, color="k", lw=0.8, ls="--")
-    speed_axis.axhline(speed_limit_mps, color="#d62728", lw=0.8, ls=":")
+        cut = _decimate(signal, "speed_mps")
+        _plot(speed_axis, signal["position_m"][cut], signal["speed_mps"][cut], name, label=name)
+        drawn = np.maximum(signal["energy_drawn_J"], ENERGY_FLOOR_J)
+        cut = _decimate(signal, "energy_drawn_J")
+        _plot(energy_axis, signal["time_s"][cut], drawn[cut], name)
+        if name in crossings:
+            style = look(name)
+            energy_axis.plot(*crossings[name], "o", color=style.colour, mec="k", mew=0.6, ms=6)
+        cut = _decimate(signal, "armature_voltage_V")
+        _plot(voltage_axis, signal["time_s"][cut], signal["armature_voltage_V"][cut], name)
+        cut = _decimate(signal, "armature_current_A")
+        _plot(current_axis, signal["time_s"][cut], signal["armature_current_A"][cut], name)
+    speed_axis.axvline(finish_m, color="k", lw=0.8, ls="--", label=f"finish line ({finish_m:g} m)")
+    speed_axis.axhline(speed_limit_mps, color=VERMILLION, lw=0.8, ls=":", label=f"speed limit ({speed_limit_mps:g} m/s)")
+    energy_axis.plot([], [], "o", color="w", mec="k", mew=0.6, ms=6, label="crosses the finish: energy drawn to cross")
     speed_axis.set_xlim(0, finish_m * 1.1)
     speed_axis.set_xlabel("position [m]")
     speed_axis.set_ylabel("speed [m/s]")
-    speed_axis.set_title("speed over the road (finish dashed, speed limit dotted)", fontsize=9, loc="left")
-    energy_axis.set_title("electrical energy, both motors (regeneration credited)", fontsize=9, loc="left")
+    speed_axis.set_title("speed over the road", fontsize=9, loc="left")
+    energy_axis.set_yscale("log")
+    energy_axis.set_ylim(bottom=ENERGY_FLOOR_J)
+    energy_axis.set_title("electrical energy drawn, both motors (log scale)", fontsize=9, loc="left")
     energy_axis.set_xlabel("time [s]")
-    energy_axis.set_ylabel("J")
-    voltage_axis.set_title("armature voltage", fontsize=9, loc="left")
+    energy_axis.set_ylabel("energy drawn [J]")
+    voltage_axis.set_title("armature voltage, per motor", fontsize=9, loc="left")
     voltage_axis.set_xlabel("time [s]")
-    voltage_axis.set_ylabel("V")
-    current_axis.set_title("armature current", fontsize=9, loc="left")
+    voltage_axis.set_ylabel("V_a [V]")
+    current_axis.set_title("armature current, per motor", fontsize=9, loc="left")
     current_axis.set_xlabel("time [s]")
-    current_axis.set_ylabel("A")
+    current_axis.set_ylabel("I_a [A]")
     for axis in axes.flat:
-        axis.grid(alpha=0.3)
-    energy_axis.legend(fontsize=8)
+        axis.grid(alpha=0.3, which="both" if axis is energy_axis else "major")
+    handles, labels = [], []
+    for axis in (speed_axis, energy_axis, figure.axes[-1]):
+        h, lab = axis.get_legend_handles_labels()
+        handles += h
+        labels += lab
+    figure.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
     figure.suptitle(title, fontsize=11)
     figure.savefig(path, dpi=90)
     plt.close(figure)
@@ -130,24 +183,31 @@ def overlay_figure(
 
 
 def optimum_figure(optimum: OptimalCrossing, elevation: tuple[np.ndarray, np.ndarray], speed_limit_mps: float, path: Path) -> Path:
-    """The energy-optimal speed and voltage profiles against position, over the road profile."""
-    figure, (speed_axis, voltage_axis) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
-    figure.subplots_adjust(left=0.08, right=0.92, bottom=0.08, top=0.91, hspace=0.12)
-    for axis in (speed_axis, voltage_axis):
+    """The dynamic program's energy-optimal plan against position, over the road profile: speed,
+    voltage and current, one quantity (and one unit) per panel."""
+    figure, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
+    figure.subplots_adjust(left=0.08, right=0.92, bottom=0.1, top=0.91, hspace=0.15)
+    speed_axis, voltage_axis, current_axis = axes
+    for axis in axes:
         _draw_ground(axis, elevation)
         axis.grid(alpha=0.3)
-    speed_axis.plot(optimum.position_m, optimum.speed_mps, color="k", lw=1.4)
-    speed_axis.axhline(speed_limit_mps, color="#d62728", lw=0.8, ls=":")
+    style = look("optimum")
+    speed_axis.plot(optimum.position_m, optimum.speed_mps, color=style.colour, lw=style.matplotlib_width, label="optimum (plan)")
+    speed_axis.axhline(speed_limit_mps, color=VERMILLION, lw=0.8, ls=":", label=f"speed limit ({speed_limit_mps:g} m/s)")
     speed_axis.set_ylabel("speed [m/s]")
     midpoints = 0.5 * (optimum.position_m[1:] + optimum.position_m[:-1])
-    voltage_axis.step(midpoints, optimum.voltage_V, where="mid", color="#1f77b4", lw=1.2, label="voltage [V]")
-    voltage_axis.step(midpoints, optimum.current_A, where="mid", color="#ff7f0e", lw=1.0, label="current [A]")
-    voltage_axis.set_ylabel("V, A (per motor)")
-    voltage_axis.set_xlabel("position [m]")
-    voltage_axis.legend(fontsize=8, loc="lower left")
+    voltage_axis.step(midpoints, optimum.voltage_V, where="mid", color=style.colour, lw=1.2)
+    voltage_axis.set_ylabel("V_a per motor [V]")
+    current_axis.step(midpoints, optimum.current_A, where="mid", color=style.colour, lw=1.2)
+    current_axis.set_ylabel("I_a per motor [A]")
+    current_axis.set_xlabel("position [m]")
+    handles, labels = speed_axis.get_legend_handles_labels()
+    ground_handles, ground_labels = figure.axes[-1].get_legend_handles_labels()
+    figure.legend(handles + ground_handles, labels + ground_labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     figure.suptitle(
-        f"Energy-optimal crossing ({optimum.objective}): {optimum.energy_drawn_J:.2f} J drawn "
-        f"({optimum.energy_J:.2f} J net) in {optimum.crossing_time_s:.2f} s; grid {optimum.dx_m:g} m x {optimum.dv_mps:g} m/s",
+        f"Energy-optimal crossing, dynamic-programming plan (objective {optimum.objective}): "
+        f"{optimum.energy_drawn_J:.2f} J drawn ({optimum.energy_J:.2f} J net) in {optimum.crossing_time_s:.2f} s\n"
+        f"grid {optimum.dx_m:g} m x {optimum.dv_mps:g} m/s; summary.json reports the certified optimum",
         fontsize=10,
     )
     figure.savefig(path, dpi=90)
@@ -162,7 +222,7 @@ def horizon_figure(rows, terrain_name: str, path: Path) -> Path:
     for scheme in dict.fromkeys(r["scheme"] for r in rows):
         mine = [r for r in rows if r["scheme"] == scheme]
         h = [r["horizon_s"] for r in mine]
-        colour = SCHEME_COLOURS.get(scheme)
+        colour = look(scheme).colour
         axis.plot(h, [r["energy_drawn_J"] for r in mine], "o-", color=colour, label=f"{scheme}: drawn in the window")
         crossed = [(r["horizon_s"], r["energy_drawn_to_cross_J"]) for r in mine if r["energy_drawn_to_cross_J"] is not None]
         if crossed:
@@ -186,29 +246,31 @@ def horizon_figure(rows, terrain_name: str, path: Path) -> Path:
 def comparison_figure(comparison: Comparison, path: Path, title: str) -> Path:
     """Speed, voltage, current and cumulative energy, log against simulation (thesis Figures 4-1..4-4)."""
     figure, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    figure.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.9, hspace=0.25, wspace=0.22)
+    figure.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.9, hspace=0.25, wspace=0.22)
     log, sim, true = comparison.log, comparison.simulated_measured, comparison.simulated_true
     label = "log (synthetic)" if log.synthetic else "log"
     pairs = [("motor_speed_rad_s", "motor speed [rad/s]"), ("voltage_V", "armature voltage [V]"), ("current_A", "armature current [A]")]
     for axis, (key, name) in zip(axes.flat, pairs):
-        axis.plot(log.time_s, getattr(log, key), lw=1.0, label=label, color="#d62728")
-        axis.plot(sim.time_s, getattr(sim, key), lw=1.0, label="simulation, as measured", color="#1f77b4")
+        axis.plot(log.time_s, getattr(log, key), lw=1.0, label=label, color=VERMILLION)
+        axis.plot(sim.time_s, getattr(sim, key), lw=1.0, label="simulation, as measured", color=BLUE)
         if key == "current_A":
-            axis.plot(true.time_s, true.current_A, lw=0.8, ls="--", label="simulation, true", color="#1f77b4")
+            axis.plot(true.time_s, true.current_A, lw=0.8, ls="--", label="simulation, true", color=BLUE)
         axis.set_title(name, fontsize=9, loc="left")
+        axis.set_ylabel(name.split(" ")[-1])
         axis.grid(alpha=0.3)
     energy_axis = axes.flat[3]
-    for source, colour, style, name in ((log, "#d62728", "-", label), (sim, "#1f77b4", "-", "simulation, as measured"),
-                                         (true, "#1f77b4", "--", "simulation, true")):
+    for source, colour, style, name in ((log, VERMILLION, "-", label), (sim, BLUE, "-", "simulation, as measured"),
+                                         (true, BLUE, "--", "simulation, true")):
         power = source.voltage_V * source.current_A
         energy = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(source.time_s))])
         energy_axis.plot(source.time_s, energy, style, color=colour, lw=1.0, label=name)
     energy_axis.set_title("electrical energy per motor [J]", fontsize=9, loc="left")
+    energy_axis.set_ylabel("[J]")
     energy_axis.grid(alpha=0.3)
     for axis in axes[-1]:
         axis.set_xlabel("time [s]")
-    axes.flat[0].legend(fontsize=8)
-    energy_axis.legend(fontsize=8)
+    handles, labels = axes.flat[2].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     figure.suptitle(title, fontsize=10)
     figure.savefig(path, dpi=90)
     plt.close(figure)
@@ -229,7 +291,7 @@ def surface_figure(fit: SurfaceFit, rows: list[dict[str, Any]], label: str, metr
                  color="k", s=8, label="crossed (fitted)")
     if bad:
         axis.scatter([r["downhill_deg"] for r in bad], [r["uphill_deg"] for r in bad], np.full(len(bad), np.nanmin(fit.evaluate(U, D))),
-                     color="#d62728", marker="x", s=14, label="did not cross (not fitted)")
+                     color=NO, marker="x", s=14, label="did not cross (not fitted)")
     axis.set_xlabel("downhill [deg]")
     axis.set_ylabel("uphill [deg]")
     axis.set_zlabel(f"{metric} [J]")

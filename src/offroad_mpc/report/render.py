@@ -48,9 +48,12 @@ def render_run_figures(results: Sequence[RunResult], road: Terrain, scenario: Sc
     positions = np.linspace(0.0, road.finish_m * 1.1, 400)
     elevation = (positions, np.asarray(road.elevation_at(positions)))
     runs = [(r.scheme, r.signals) for r in results]
+    crossings = {r.scheme: (r.summary.crossing_time_s, r.summary.energy_drawn_to_cross_J) for r in results if r.summary.crossed}
     if optimum is not None and optimum.feasible:
         paths.append(optimum_figure(optimum, elevation, scenario.simulation.speed_limit_mps, output / "optimum.png"))
-        runs.append(("optimum", optimum_signals(optimum, scenario.robot.motor_count)))
+        plan = optimum_signals(optimum, scenario.robot.motor_count)
+        runs.append((OPTIMUM_PLAN, plan))
+        crossings[OPTIMUM_PLAN] = (float(plan["time_s"][-1]), float(plan["energy_drawn_J"][-1]))
     paths.append(
         overlay_figure(
             runs,
@@ -59,6 +62,7 @@ def render_run_figures(results: Sequence[RunResult], road: Terrain, scenario: Sc
             scenario.simulation.speed_limit_mps,
             f"Schemes compared on {road.name} ({indexing}-indexed road)",
             output / "comparison.png",
+            crossings,
         )
     )
     return paths
@@ -66,13 +70,18 @@ def render_run_figures(results: Sequence[RunResult], road: Terrain, scenario: Sc
 
 _drawn_power = laws.elementwise(laws.drawn_power_W)
 
+OPTIMUM_PLAN = "optimum (DP plan)"
+"""The name under which the dynamic program's plan is drawn beside the runs (summary.json reports the
+certified optimum, whose numbers may differ slightly from the plan's)."""
+
 
 def optimum_signals(optimum: OptimalCrossing, motor_count: int) -> dict[str, np.ndarray]:
-    """The optimum as overlay signals (position, speed, time, voltage, current, energy drawn by all motors)."""
+    """The optimum's plan as overlay signals: position, speed, time, voltage and current per motor (the
+    last step's held to the end), ``energy_drawn_J`` drawn by all motors from the start."""
     voltage = np.concatenate([optimum.voltage_V, optimum.voltage_V[-1:]])
     current = np.concatenate([optimum.current_A, optimum.current_A[-1:]])
     dt = np.diff(optimum.time_s)
     power = motor_count * _drawn_power(voltage[:-1], current[:-1])
     energy = np.concatenate([[0.0], np.cumsum(power * dt)])
     return {"time_s": optimum.time_s, "position_m": optimum.position_m, "speed_mps": optimum.speed_mps,
-            "armature_voltage_V": voltage, "armature_current_A": current, "energy_J": energy}
+            "armature_voltage_V": voltage, "armature_current_A": current, "energy_drawn_J": energy}

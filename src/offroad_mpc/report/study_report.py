@@ -2,23 +2,26 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from offroad_mpc.core.io import atomic_write_text
-from offroad_mpc.report.figures import SCHEME_COLOURS, plt, surface_figure
+from offroad_mpc.report.figures import plt, surface_figure
+from offroad_mpc.report.palette import look
 from offroad_mpc.studies.fit import fits_from_rows
 
 
-def _label(row: dict[str, Any]) -> str:
+def label_of(row: dict[str, Any]) -> str:
+    """A stored run's group: the scheme, with its horizon where it has one (``mpc_voltage 8 s``)."""
     return row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
 
 
 def failure_map(rows: list[dict[str, Any]], label: str) -> str:
     """A text grid: uphill across, downhill down; X = did not cross, . = crossed, E = error."""
-    members = [r for r in rows if _label(r) == label]
+    members = [r for r in rows if label_of(r) == label]
     downs = sorted({r["downhill_deg"] for r in members})
     ups = sorted({r["uphill_deg"] for r in members})
     cell = {(r["downhill_deg"], r["uphill_deg"]): ("E" if r["error"] else "." if r["summary"]["crossed"] else "X") for r in members}
@@ -28,28 +31,52 @@ def failure_map(rows: list[dict[str, Any]], label: str) -> str:
     return "\n".join(lines)
 
 
-def horizon_curve(rows: list[dict[str, Any]], metric: str, path: Path) -> Path | None:
-    """Mean over the grid's common crossings of ``metric`` against horizon, per scheme, with the
-    10-90 % band across the grid and the number of crossings at each horizon."""
-    schemes = sorted({r["scheme"] for r in rows if r["horizon_s"] is not None})
-    if not schemes:
-        return None
-    figure, axis = plt.subplots(figsize=(7, 4.5))
-    for scheme in schemes:
+@dataclass(frozen=True)
+class HorizonCurve:
+    """One scheme's ``metric`` against prediction horizon over a study grid: the mean and the 10-90 %
+    band over the cells every horizon crossed (``common``), and how many cells each horizon crossed."""
+
+    scheme: str
+    horizons_s: list[float]
+    mean: list[float]
+    low: list[float]
+    high: list[float]
+    common: int
+    crossed: list[int]
+
+
+def horizon_curves(rows: list[dict[str, Any]], metric: str) -> list[HorizonCurve]:
+    """The :class:`HorizonCurve` of every scheme of the study that has horizons."""
+    curves = []
+    for scheme in sorted({r["scheme"] for r in rows if r["horizon_s"] is not None}):
         members = [r for r in rows if r["scheme"] == scheme and r["summary"]]
         horizons = sorted({r["horizon_s"] for r in members})
         cells = [{(r["downhill_deg"], r["uphill_deg"]) for r in members if r["horizon_s"] == h and r["summary"]["crossed"]} for h in horizons]
         common = set.intersection(*cells) if cells else set()
         samples = [np.array([r["summary"][metric] for r in members if r["horizon_s"] == h and (r["downhill_deg"], r["uphill_deg"]) in common])
                    for h in horizons]
-        colour = SCHEME_COLOURS.get(scheme)
-        means = [float(np.mean(v)) if len(v) else np.nan for v in samples]
-        axis.plot(horizons, means, "o-", color=colour, label=f"{scheme}: mean over {len(common)} common crossings")
-        if common:
-            axis.fill_between(horizons, [np.percentile(v, 10) for v in samples], [np.percentile(v, 90) for v in samples],
-                              color=colour, alpha=0.15, label=f"{scheme}: 10-90 % of the grid")
-        for h, mean, crossed in zip(horizons, means, cells):
-            axis.annotate(f"{len(crossed)} crossed", (h, mean), textcoords="offset points", xytext=(0, 8), fontsize=7,
+        def stat(function):
+            return [float(function(v)) if len(v) else float("nan") for v in samples]
+        curves.append(HorizonCurve(scheme, horizons, stat(np.mean), stat(lambda v: np.percentile(v, 10)),
+                                   stat(lambda v: np.percentile(v, 90)), len(common), [len(c) for c in cells]))
+    return curves
+
+
+def horizon_curve(rows: list[dict[str, Any]], metric: str, path: Path) -> Path | None:
+    """Mean over the grid's common crossings of ``metric`` against horizon, per scheme, with the
+    10-90 % band across the grid and the number of crossings at each horizon."""
+    curves = horizon_curves(rows, metric)
+    if not curves:
+        return None
+    figure, axis = plt.subplots(figsize=(7, 4.5))
+    for curve in curves:
+        colour = look(curve.scheme).colour
+        axis.plot(curve.horizons_s, curve.mean, "o-", color=colour, label=f"{curve.scheme}: mean over {curve.common} common crossings")
+        if curve.common:
+            axis.fill_between(curve.horizons_s, curve.low, curve.high, color=colour, alpha=0.15,
+                              label=f"{curve.scheme}: 10-90 % of the grid")
+        for h, mean, crossed in zip(curve.horizons_s, curve.mean, curve.crossed):
+            axis.annotate(f"{crossed} crossed", (h, mean), textcoords="offset points", xytext=(0, 8), fontsize=7,
                           ha="center")
     axis.ticklabel_format(axis="y", useOffset=False)
     axis.set_xlabel("prediction horizon [s]")
@@ -65,13 +92,13 @@ def horizon_curve(rows: list[dict[str, Any]], metric: str, path: Path) -> Path |
 def write_report(rows: list[dict[str, Any]], output: Path, metric: str = "energy_J") -> Path:
     output.mkdir(parents=True, exist_ok=True)
     fits, failures = fits_from_rows(rows, metric)
-    labels = sorted({_label(r) for r in rows})
+    labels = sorted({label_of(r) for r in rows})
     lines = ["# Study report", "", f"{len(rows)} stored runs; metric `{metric}`.", ""]
     curve = horizon_curve(rows, metric, output / "study_horizon.png")
     if curve:
         lines += ["![energy against horizon](study_horizon.png)", ""]
     for label in labels:
-        members = [r for r in rows if _label(r) == label]
+        members = [r for r in rows if label_of(r) == label]
         crossed = sum(1 for r in members if r["summary"] and r["summary"]["crossed"])
         errors = sum(1 for r in members if r["error"])
         lines += [f"## {label}", "", f"crosses in {crossed} of {len(members)} cases; {errors} errors", "", "```",
