@@ -163,6 +163,19 @@ def test_report_of_a_small_study(tmp_path):
     assert (tmp_path / "report" / "study_horizon.png").exists()
     grid = failure_map(rows, "pid_voltage")
     assert grid.splitlines()[0].startswith("down \\ up") and ("X" in grid or "." in grid)
+    # the HTML page of the same store: the heat map of each group is its runs' outcomes
+    from offroad_mpc.report.study_html import study_page, write_study_html
+
+    page = write_study_html(rows, tmp_path / "report" / "study_report.html")
+    assert page.stat().st_size < 10_000_000 and 'id="plot-failures"' in page.read_text()
+    _, figures = study_page(rows)
+    maps = {t.name: t for f in figures for t in f.data if t.type == "heatmap"}
+    assert set(maps) == {"pid_voltage", "economic_mpc 4 s", "economic_mpc 8 s"}
+    for row in rows:
+        label = row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
+        heat = maps[label]
+        cell = heat.z[list(heat.y).index(row["downhill_deg"])][list(heat.x).index(row["uphill_deg"])]
+        assert cell == (2 if row["error"] else 0 if row["summary"]["crossed"] else 1)
 
 
 def _blas_threads() -> int:

@@ -4,6 +4,10 @@ set -euo pipefail
 out=$(mktemp -d)
 offroad-mpc run -q --output "$out/run"
 cp "$out/run/comparison.png" "$out/run/optimum.png" "$out/run/economic_mpc.png" "$out/run/mpc_voltage.png" docs/figures/
+# the top of report.html, as Debian's Chromium draws it (apt-get install chromium)
+/usr/bin/chromium --headless --no-sandbox --disable-gpu --disable-quic --no-first-run --disable-background-networking \
+    --disable-component-update --disable-sync --user-data-dir="$out/profile" --hide-scrollbars --window-size=1400,1750 \
+    --virtual-time-budget=15000 --screenshot="$PWD/docs/figures/report.png" "file://$out/run/report.html" 2>/dev/null
 offroad-mpc horizon -q --terrain ditch:0,9.75 --output "$out/horizon"
 cp "$out/horizon/horizon.png" docs/figures/horizon_0_9.75.png
 offroad-mpc run -q --rig rig-47-13 --output "$out/rig" --scheme pid_voltage_tuned --scheme economic_mpc --scheme open_loop_voltage

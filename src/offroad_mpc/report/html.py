@@ -18,6 +18,7 @@ from __future__ import annotations
 import html
 import json
 import math
+import numbers
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any, Callable, Sequence
@@ -112,8 +113,10 @@ def cell_value(value: Any) -> str:
         return ""
     if isinstance(value, bool):
         return "1" if value else "0"
-    if isinstance(value, float):
-        return repr(value)
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
     return str(value)
 
 

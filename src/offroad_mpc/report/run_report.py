@@ -40,8 +40,8 @@ from offroad_mpc.report.palette import (
 from offroad_mpc.report.render import OPTIMUM_PLAN, optimum_signals
 from offroad_mpc.sim.runner import RunResult
 
-BUCKETS = 500
-"""Min-max buckets per displayed time series (at most about 1000 points a trace)."""
+BUCKETS = 700
+"""Min-max buckets per displayed time series (at most about 1400 points a trace, two a control period)."""
 
 OPTIMUM_PANELS = ("armature_voltage_V", "armature_current_A", "input_power_per_motor_W")
 """The panels the optimum's plan has values for (its voltage and current per position step)."""
@@ -151,7 +151,7 @@ def profile_figure(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], road: T
     fig.update_xaxes(showgrid=True, gridcolor="#e5e5e5")
     fig.update_yaxes(page.axis("speed [m/s]"), row=speed_row, col=1)
     fig.update_yaxes(page.axis("power [W]"), row=power_row, col=1)
-    fig.update_layout(page.layout(hovermode="x unified", legend={"title": {"text": "click: hide / show; double-click: only this"}},
+    fig.update_layout(page.layout(hovermode="x unified", legend={"title": {"text": "schemes"}},
                                   title={"text": "Along the road: speed and electrical power of every scheme"}))
     return fig
 
@@ -177,7 +177,7 @@ def panel_figure(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]]) -> go.Fig
         row, col = index // 2 + 1, index % 2 + 1
         fig.update_yaxes(page.axis(f"{PANEL_SHORT[key]} [{unit}]"), row=row, col=col)
         fig.update_xaxes(page.axis("time [s]" if row == 5 else ""), row=row, col=col)
-    fig.update_layout(page.layout(hovermode="x unified", legend={"title": {"text": "click: hide / show; double-click: only this"}},
+    fig.update_layout(page.layout(hovermode="x unified", legend={"title": {"text": "schemes"}},
                                   title={"text": "The thesis's panels (a)-(j) of every scheme: zoom on one, all follow"}))
     return fig
 
@@ -236,7 +236,7 @@ def ledger_figure(records: Sequence[dict[str, Any]], signals: Mapping[str, Mappi
         fig.update_yaxes(page.axis("energy [J]" if col == 1 else ""), row=row, col=col)
         fig.update_xaxes(categoryorder="array", categoryarray=["sources", "uses"], row=row, col=col)
     fig.update_layout(page.layout(barmode="stack", title={"text": "Energy ledger per scheme over the whole run, both motors [J]"},
-                                  legend={"title": {"text": "click: hide / show"}}, bargap=0.25))
+                                  legend={"title": {"text": "terms"}}, bargap=0.25))
     return fig
 
 

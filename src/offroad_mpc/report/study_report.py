@@ -55,10 +55,10 @@ def horizon_curves(rows: list[dict[str, Any]], metric: str) -> list[HorizonCurve
         common = set.intersection(*cells) if cells else set()
         samples = [np.array([r["summary"][metric] for r in members if r["horizon_s"] == h and (r["downhill_deg"], r["uphill_deg"]) in common])
                    for h in horizons]
-        def stat(function):
-            return [float(function(v)) if len(v) else float("nan") for v in samples]
-        curves.append(HorizonCurve(scheme, horizons, stat(np.mean), stat(lambda v: np.percentile(v, 10)),
-                                   stat(lambda v: np.percentile(v, 90)), len(common), [len(c) for c in cells]))
+        mean = [float(np.mean(v)) if len(v) else float("nan") for v in samples]
+        low = [float(np.percentile(v, 10)) if len(v) else float("nan") for v in samples]
+        high = [float(np.percentile(v, 90)) if len(v) else float("nan") for v in samples]
+        curves.append(HorizonCurve(scheme, horizons, mean, low, high, len(common), [len(c) for c in cells]))
     return curves
 
 
