@@ -46,13 +46,13 @@ BUCKETS = 700
 OPTIMUM_PANELS = ("armature_voltage_V", "armature_current_A", "input_power_per_motor_W")
 """The panels the optimum's plan has values for (its voltage and current per position step)."""
 
-LEDGER_USES: tuple[tuple[str, str, str, str], ...] = (
-    ("copper_loss_J", "copper loss (R I²)", VERMILLION, ""),
-    ("brush_loss_J", "brush loss", ORANGE, ""),
-    ("damping_loss_J", "motor damping (b ω²)", YELLOW, ""),
-    ("gearbox_loss_J", "gearbox loss", REDDISH_PURPLE, ""),
-    ("rolling_loss_J", "rolling resistance", SKY_BLUE, ""),
-    ("slip_loss_J", "wheel slip", GREY, ""),
+LEDGER_USES: tuple[tuple[str, str, str], ...] = (
+    ("copper_loss_J", "copper loss (R I²)", VERMILLION),
+    ("brush_loss_J", "brush loss", ORANGE),
+    ("damping_loss_J", "motor damping (b ω²)", YELLOW),
+    ("gearbox_loss_J", "gearbox loss", REDDISH_PURPLE),
+    ("rolling_loss_J", "rolling resistance", SKY_BLUE),
+    ("slip_loss_J", "wheel slip", GREY),
 )
 """Losses of the ledger in ``energy_balance_J`` (a term the plant does not model, such as slip, is
 absent from the record and so from the report)."""
@@ -194,7 +194,7 @@ def ledger(record: dict[str, Any], signal: Mapping[str, np.ndarray]) -> tuple[di
     ledger's residual)."""
     terms = record["energy_balance_J"]
     sources = {"drawn from the battery": float(signal["energy_drawn_J"][-1])}
-    uses = {label: terms[key] for key, label, _, _ in LEDGER_USES if key in terms}
+    uses = {label: terms[key] for key, label, _ in LEDGER_USES if key in terms}
     uses["returned to the battery (regenerated)"] = regenerated_J(record, signal)
     for key, label, _ in LEDGER_STORES:
         value = terms.get(key, 0.0)
@@ -208,7 +208,7 @@ def ledger(record: dict[str, Any], signal: Mapping[str, np.ndarray]) -> tuple[di
 def ledger_figure(records: Sequence[dict[str, Any]], signals: Mapping[str, Mapping[str, np.ndarray]]) -> go.Figure:
     """Per scheme (one panel each, its own energy scale: a stalled run spends a hundred times what the
     terrain-aware schemes spend), where the energy came from stacked beside where it went."""
-    colours = {label: colour for _, label, colour, _ in LEDGER_USES}
+    colours = {label: colour for _, label, colour in LEDGER_USES}
     colours["drawn from the battery"] = BLACK
     colours["returned to the battery (regenerated)"] = "#555555"
     for _, label, colour in LEDGER_STORES:
