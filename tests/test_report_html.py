@@ -19,13 +19,16 @@ from pathlib import Path
 import pytest
 
 from offroad_mpc.core.scenario import Scenario
+from offroad_mpc.report.distributions import Parameter, write_campaign_html
 from offroad_mpc.report.html import BASIC_TRACES, bundle_version, library
+from offroad_mpc.report.render import route_map_of
 from offroad_mpc.report.run_report import run_report
 from offroad_mpc.report.study_html import study_page
 from offroad_mpc.sim.runner import run_schemes
 from offroad_mpc.studies.fit import TERMS, fits_from_rows
 
 sys.path.insert(0, str(Path(__file__).parent / "data"))
+sys.path.insert(0, str(Path(__file__).parent))
 from synthetic_study import synthetic_rows  # noqa: E402
 
 MB = 1_000_000
@@ -132,6 +135,8 @@ def test_report_is_self_contained_and_small(default_run):
     print(f"report.html of the default run: {size / MB:.2f} MB")
     assert size <= 5 * MB
     assert "<script src" not in page and "<link" not in page
+    # the text alternative (the summary table) comes before the first plot
+    assert page.index('id="summary-table"') < page.index('class="plotly-graph-div"')
     assert library(full=False) in page  # the plotly.js bundle itself, embedded
     # the CSVs keep every logged sample; the page draws at most ~1400 points a trace
     assert len((default_run / "mpc_voltage.csv").read_text().splitlines()) == 2802
@@ -144,11 +149,19 @@ def test_the_basic_bundle_is_the_plotly_javascript_of_the_installed_plotly():
     assert basic.split(".")[0] == full.split(".")[0], (basic, full)
 
 
-def test_run_report_uses_only_trace_types_of_the_basic_bundle():
-    scenario = Scenario().with_changes(simulation={**Scenario().simulation.model_dump(), "duration_s": 3.0, "window_s": 3.0})
+def short_run(schemes, seconds, **changes):
+    """A run of ``seconds`` of the schemes on the default scenario with ``changes``: scenario, road,
+    results and the summary document a run writes."""
+    scenario = Scenario().with_changes(**changes) if changes else Scenario()
+    scenario = scenario.with_changes(simulation={**scenario.simulation.model_dump(), "duration_s": seconds, "window_s": seconds})
     road = scenario.build_terrain()
-    results = run_schemes(scenario, ["open_loop_voltage", "pid_voltage"])
+    results = run_schemes(scenario, schemes)
     document = {"scenario": scenario.to_dict(road), "runs": [r.summary.to_record() for r in results]}
+    return scenario, road, results, document
+
+
+def test_run_report_uses_only_trace_types_of_the_basic_bundle():
+    scenario, road, results, document = short_run(["open_loop_voltage", "pid_voltage"], 3.0)
     text, figures = run_report(document, results, road)
     assert {t.type for f in figures for t in f.data} <= BASIC_TRACES
     assert len(figures) == 3 and 'id="summary-table"' in text
@@ -162,6 +175,60 @@ def test_run_report_uses_only_trace_types_of_the_basic_bundle():
     signal = results[1].signals["armature_voltage_V"]
     assert len(voltage.y) <= 1402 < len(signal)
     assert max(voltage.y) == pytest.approx(signal.max(), rel=1e-6) and min(voltage.y) == pytest.approx(signal.min(), rel=1e-6)
+
+
+def untitled_axes(figure) -> list[str]:
+    """The axes of a figure with no title carrying a unit ``[...]``: an axis may go without one only
+    where it shares (``matches``) an axis that has one, or shows categories (the ledger's sides)."""
+    layout = figure.layout.to_plotly_json()
+    axes = {key: value for key, value in layout.items() if key.startswith(("xaxis", "yaxis"))}
+    categorical = {f"{t.xaxis or 'x'}" for t in figure.data if t.type == "bar" and t.x is not None and isinstance(t.x[0], str)}
+    missing = []
+    for key, axis in axes.items():
+        name = key.replace("axis", "")
+        title = (axis.get("title") or {}).get("text") or ""
+        shared = axis.get("matches")
+        if "[" in title and title.endswith("]"):
+            continue
+        if shared and "[" in ((axes.get(f"{shared[0]}axis{shared[1:]}") or {}).get("title") or {}).get("text", ""):
+            continue
+        if name in categorical:
+            continue
+        missing.append(key)
+    for scene in (key for key in layout if key.startswith("scene")):
+        missing += [f"{scene}.{a}" for a in ("xaxis", "yaxis", "zaxis")
+                    if "[" not in ((layout[scene].get(a) or {}).get("title") or {}).get("text", "")]
+    return missing
+
+
+def test_every_plot_has_axis_titles_with_units():
+    scenario, road, results, document = short_run(["pid_voltage", "mpc_current"], 2.0)
+    _, figures = run_report(document, results, road)
+    _, study = study_page(synthetic_rows())
+    for figure in [*figures, *study]:
+        assert untitled_axes(figure) == [], figure.layout.title.text
+
+
+def test_ledger_shows_slip_where_modelled():
+    scenario, road, results, document = short_run(["pid_voltage"], 2.0)
+    record = document["runs"][0]
+    text, figures = run_report({"scenario": scenario.to_dict(road), "runs": [record]}, results, road)
+    assert "Slip is not modelled" in text and not any(t.name == "wheel slip" for t in figures[-1].data)
+    # a plant that models slip puts its loss in the ledger: drawn as its own stacked term (a record
+    # made up for the test: the ledger's electrical input is kept, the rolling loss split in two)
+    terms = record["energy_balance_J"]
+    slipped = {**record, "energy_balance_J": {**terms, "rolling_loss_J": 0.75 * terms["rolling_loss_J"],
+                                              "slip_loss_J": 0.25 * terms["rolling_loss_J"],
+                                              "tyre_hysteresis_loss_J": 0.0}}
+    text, figures = run_report({"scenario": scenario.to_dict(road), "runs": [slipped]}, results, road)
+    ledger = figures[-1]
+    slip = next(t for t in ledger.data if t.name == "wheel slip")
+    assert slip.y[0] == slipped["energy_balance_J"]["slip_loss_J"] and list(slip.x) == ["uses"]
+    assert any(t.name == "tyre hysteresis loss" for t in ledger.data)  # a loss the report does not know yet
+    assert "Wheel slip is modelled" in text
+    uses = sum(t.y[0] for t in ledger.data if t.x[0] == "uses")
+    sources = sum(t.y[0] for t in ledger.data if t.x[0] == "sources")
+    assert uses == pytest.approx(sources, abs=1e-6 * sources + abs(terms["residual_J"]) * 1.01)
 
 
 def test_no_report(tmp_path):
@@ -179,6 +246,7 @@ def test_study_report_of_the_default_grid_is_small_and_carries_table_5_1(tmp_pat
     path.write_text(text)
     print(f"study_report.html of a synthetic 5376-run study: {path.stat().st_size / MB:.2f} MB")
     assert path.stat().st_size <= 10 * MB
+    assert text.index('id="overview-table"') < text.index('class="plotly-graph-div"')
     assert {t.type for f in figures for t in f.data} >= {"surface", "scatter3d", "heatmap", "scatter"}
     cells = cells_of(path)
     fits, _ = fits_from_rows(rows)
@@ -328,4 +396,38 @@ def test_study_report_in_chromium(browser, tmp_path):
     view.page.wait_for_function(shown, timeout=5000)
     view.page.screenshot(path=str(tmp_path / "study_screenshot.png"), full_page=True)
     assert view.errors == []
+    view.page.close()
+
+
+def test_dem_route_report_in_chromium(browser, tmp_path):
+    scenario, road, results, document = short_run(["pid_voltage"], 3.0, terrain={"name": "dem:jacksboro"})
+    path = tmp_path / "report.html"
+    path.write_text(run_report(document, results, road, route=route_map_of(scenario, road))[0])
+    view = Page(browser, path)
+    assert view.errors == [] and view.requests == [path.as_uri()]
+    plots = {p["id"]: p for p in view.evaluate(RENDERED)}
+    assert set(plots) == {"plot-profile", "plot-map", "plot-panels", "plot-ledger"}
+    assert all(p["drawn"] > 0 and p["svg"] > 0 for p in plots.values()), plots
+    # the hillshade is drawn behind the path: an SVG image with the embedded PNG, a non-empty size
+    image = view.evaluate("() => { const i = document.querySelector('#plot-map .imagelayer image');"
+                          " const b = i && i.getBBox(); return b ? [b.width, b.height] : null; }")
+    assert image is not None and min(image) > 100
+    view.page.locator("#plot-map").scroll_into_view_if_needed()
+    view.page.screenshot(path=str(tmp_path / "map_screenshot.png"))
+    view.page.close()
+
+
+def test_campaign_page_in_chromium(browser, tmp_path):
+    from test_report_distributions import synthetic_records
+
+    records = synthetic_records()
+    path = tmp_path / "campaign.html"
+    write_campaign_html(path, records, parameters=[Parameter("sensor_range_m", "sensor range", "m")])
+    view = Page(browser, path)
+    assert view.errors == [] and view.requests == [path.as_uri()]
+    plots = {p["id"]: p for p in view.evaluate(RENDERED)}
+    assert set(plots) == {"distributions-plot-values", "distributions-plot-rate-sensor_range_m"}
+    boxes = view.evaluate("() => document.querySelectorAll('#distributions-plot-values .boxlayer .trace').length")
+    assert boxes == 2 and plots["distributions-plot-values"]["drawn"] > 0
+    assert plots["distributions-plot-rate-sensor_range_m"]["drawn"] == 2
     view.page.close()

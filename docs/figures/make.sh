@@ -12,6 +12,10 @@ offroad-mpc horizon -q --terrain ditch:0,9.75 --output "$out/horizon"
 cp "$out/horizon/horizon.png" docs/figures/horizon_0_9.75.png
 offroad-mpc run -q --rig rig-47-13 --output "$out/rig" --scheme pid_voltage_tuned --scheme economic_mpc --scheme open_loop_voltage
 cp "$out/rig/comparison.png" docs/figures/rig_47_13.png
+offroad-mpc run -q --terrain dem:jacksboro --duration 60 --output "$out/dem" --scheme pid_voltage_tuned --scheme economic_mpc \
+    --scheme optimum
+cp "$out/dem/route.png" docs/figures/route_jacksboro.png
+cp "$out/dem/route_map.png" docs/figures/route_map_jacksboro.png
 # the study figures come from the full default study (18 min on 2 cores):
 #   offroad-mpc sweep --store "$out/sweep.sqlite" && offroad-mpc fit --store "$out/sweep.sqlite" --output "$out/study"
 #   offroad-mpc report --store "$out/sweep.sqlite" --output "$out/study"

@@ -37,7 +37,7 @@ from offroad_mpc.report.outputs import (
     write_summary,
     write_time_series,
 )
-from offroad_mpc.report.render import FigureWriter, render_run_figures
+from offroad_mpc.report.render import FigureWriter, render_run_figures, route_map_of
 from offroad_mpc.report.run_report import write_run_report
 from offroad_mpc.report.study_html import write_study_html
 from offroad_mpc.report.study_report import write_report
@@ -154,10 +154,11 @@ def run(
         scenario_record["rig"] = {"name": rig, **{k: v for k, v in RIGS[rig].items() if k != "segments"}}
     records = [s.to_record() for s in summaries]
     write_summary(scenario_record, records, output / "summary.json")
+    route = route_map_of(scenario, road) if report or figures else None
     if report:
-        write_run_report(output / "report.html", output / "summary.json", results, road, optimum)
+        write_run_report(output / "report.html", output / "summary.json", results, road, optimum, route)
     if figures:
-        render_run_figures(results, road, scenario, output, optimum, per_run=False)
+        render_run_figures(results, road, scenario, output, optimum, per_run=False, route=route)
     if not quiet:
         table = Table(title=f"{road.describe()} — {scenario.simulation.road_indexing}-indexed road, window {scenario.simulation.window:g} s")
         for _, label in SUMMARY_COLUMNS:

@@ -318,7 +318,8 @@ def read_route_geojson(path: str | Path) -> tuple[np.ndarray, str]:
     return coordinates.reshape(-1, 2), crs
 
 
-def _to_raster_crs(vertices: np.ndarray, route_crs: str | None, raster: ElevationRaster) -> np.ndarray:
+def to_raster_crs(vertices: np.ndarray, route_crs: str | None, raster: ElevationRaster) -> np.ndarray:
+    """Route vertices ``(n, 2)`` in ``route_crs`` as coordinates in the raster's CRS (pyproj, axis order x, y)."""
     if route_crs is None or raster.crs is None or _same_crs(route_crs, raster.crs):
         return vertices
     try:
@@ -401,7 +402,7 @@ def route_profile(
         raise InputError(f"{where}: needs at least two (x, y) vertices, got {points.shape[0] if points.ndim else 0}")
     if not np.all(np.isfinite(points)):
         raise InputError(f"{where}: the vertices must be finite numbers")
-    points = _to_raster_crs(points, route_crs, raster)
+    points = to_raster_crs(points, route_crs, raster)
     spacing = raster.cell_size_m() / 4.0 if spacing_m is None else float(spacing_m)
     if not (math.isfinite(spacing) and 1e-3 <= spacing <= 1e4):
         raise InputError(f"spacing_m = {spacing_m!r} is invalid (allowed range [0.001, 10000] m)")
@@ -634,4 +635,5 @@ __all__ = [
     "read_geotiff",
     "read_route_geojson",
     "route_profile",
+    "to_raster_crs",
 ]

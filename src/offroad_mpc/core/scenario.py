@@ -83,18 +83,25 @@ class TerrainSpec(BaseModel):
             raise ValueError(f"{misplaced[0]} does not apply to this terrain source")
         return self
 
-    def build(self, base_directory: Path | None = None, robot: RobotParams | None = None) -> Terrain:
-        """The profile; sampled sources (dem, gpx, iso8608) are smoothed for ``robot``'s wheel base
-        and wheel radius (default: the X80 of Table 2-1)."""
-        params = robot or RobotParams()
+    def source_fields(self) -> dict[str, Any] | None:
+        """The fields of a sampled source (dem, gpx, iso8608), from its table keys or its ``--terrain``
+        string (validated as a table); ``None`` for the other roads."""
         if self.name is not None and is_source_spec(self.name):
             try:
                 spec = TerrainSpec.model_validate({**parse_source(self.name), "label": self.label})
             except ValidationError as error:
                 raise input_error_from_validation(error, TerrainSpec, prefix="terrain") from None
-            return spec.build(base_directory, params)
+            return spec.source_fields()
         if self.dem is not None or self.gpx is not None or self.iso8608 is not None:
-            fields = self.model_dump(include=set(TerrainSpec.model_fields) - {"name", "label", "distance"})
+            return self.model_dump(include=set(TerrainSpec.model_fields) - {"name", "label", "distance"})
+        return None
+
+    def build(self, base_directory: Path | None = None, robot: RobotParams | None = None) -> Terrain:
+        """The profile; sampled sources (dem, gpx, iso8608) are smoothed for ``robot``'s wheel base
+        and wheel radius (default: the X80 of Table 2-1)."""
+        params = robot or RobotParams()
+        fields = self.source_fields()
+        if fields is not None:
             return build_source(fields, base_directory, params.wheelbase_m, params.wheel_radius_m, self.label)
         if self.segments is not None:
             return Terrain.from_segments(self.segments, name=self.label or "segments")

@@ -17,6 +17,7 @@ Keys: ``route`` (alias ``path``), ``crs`` (of the route; default the raster's, W
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -27,6 +28,7 @@ from offroad_mpc.core.geodata import (
     GPS_SMOOTHING_M,
     JACKSBORO_LENGTH_M,
     JACKSBORO_ROUTE,
+    ElevationRaster,
     RouteScaling,
     dem_terrain,
     gpx_terrain,
@@ -112,6 +114,55 @@ def _resolve(path: str, base_directory: Path | None) -> Path:
     return base_directory / file if base_directory is not None and not file.is_absolute() else file
 
 
+@dataclass(frozen=True)
+class DemRoute:
+    """A route over an elevation raster as a ``dem`` source names it: the raster, the route's vertices
+    (in ``route_crs``, ``None`` for the raster's) and how the route is scaled to the robot."""
+
+    raster: ElevationRaster
+    vertices: np.ndarray
+    route_crs: str | None
+    scaling: RouteScaling
+
+
+def _scaling(fields: dict[str, Any]) -> dict[str, Any]:
+    return dict(length_m=fields.get("length_m"), scale=fields.get("scale"),
+                vertical_scale=1.0 if fields.get("vertical_scale") is None else fields["vertical_scale"],
+                max_slope_deg=fields.get("max_slope_deg"))
+
+
+def dem_route(fields: dict[str, Any], base_directory: Path | None) -> DemRoute:
+    """The raster, route and scaling of a ``dem`` source (the fields of :func:`parse_source` or of a
+    ``[terrain]`` table): ``jacksboro`` with its default route as a 20 m model unless told otherwise,
+    or a GeoTIFF with a route (a GeoJSON file or vertices).
+
+    Raises
+    ------
+    InputError
+        No route over a GeoTIFF, or an unreadable raster or route.
+    """
+    name = str(fields["dem"])
+    route = fields.get("route")
+    route_crs = fields.get("route_crs")
+    scaling_values = _scaling(fields)
+    if name.lower() == "jacksboro":
+        raster = jacksboro()
+        if route is None:
+            route = JACKSBORO_ROUTE
+            if scaling_values["length_m"] is None and scaling_values["scale"] is None:
+                scaling_values["length_m"] = JACKSBORO_LENGTH_M
+    else:
+        raster = read_geotiff(_resolve(name, base_directory))
+    if route is None:
+        raise InputError(f"terrain.route: a route is required over dem {name} (a GeoJSON LineString file or vertices)")
+    if isinstance(route, str):
+        vertices, file_crs = read_route_geojson(_resolve(route, base_directory))
+        route_crs = route_crs or file_crs
+    else:
+        vertices = np.asarray(route, dtype=float)
+    return DemRoute(raster, vertices, route_crs, RouteScaling(**scaling_values))
+
+
 def build_source(
     fields: dict[str, Any],
     base_directory: Path | None,
@@ -122,30 +173,11 @@ def build_source(
     """The profile of a ``dem``, ``gpx`` or ``iso8608`` source (the fields of :func:`parse_source`
     or of a ``[terrain]`` table), smoothed for a robot of the given wheel base and wheel radius."""
     length = fields.get("length_m")
-    scaling_values = dict(length_m=length, scale=fields.get("scale"),
-                          vertical_scale=1.0 if fields.get("vertical_scale") is None else fields["vertical_scale"],
-                          max_slope_deg=fields.get("max_slope_deg"))
+    scaling_values = _scaling(fields)
     if fields.get("dem") is not None:
-        name = str(fields["dem"])
-        route = fields.get("route")
-        route_crs = fields.get("route_crs")
-        if name.lower() == "jacksboro":
-            raster = jacksboro()
-            if route is None:
-                route = JACKSBORO_ROUTE
-                if scaling_values["length_m"] is None and scaling_values["scale"] is None:
-                    scaling_values["length_m"] = JACKSBORO_LENGTH_M
-        else:
-            raster = read_geotiff(_resolve(name, base_directory))
-        if route is None:
-            raise InputError(f"terrain.route: a route is required over dem {name} (a GeoJSON LineString file or vertices)")
-        if isinstance(route, str):
-            vertices, file_crs = read_route_geojson(_resolve(route, base_directory))
-            route_crs = route_crs or file_crs
-        else:
-            vertices = np.asarray(route, dtype=float)
-        return dem_terrain(raster, vertices, route_crs, RouteScaling(**scaling_values), fields.get("spacing_m"),
-                           wheelbase_m, wheel_radius_m, name=label or f"dem:{raster.name}")
+        route = dem_route(fields, base_directory)
+        return dem_terrain(route.raster, route.vertices, route.route_crs, route.scaling, fields.get("spacing_m"),
+                           wheelbase_m, wheel_radius_m, name=label or f"dem:{route.raster.name}")
     if fields.get("gpx") is not None:
         smoothing = fields.get("gps_smoothing_m")
         path = _resolve(str(fields["gpx"]), base_directory)
@@ -166,4 +198,4 @@ def source_keys() -> Sequence[str]:
             "spacing_m", "gps_smoothing_m", "seed")
 
 
-__all__ = ["SOURCE_PREFIXES", "build_source", "is_source_spec", "parse_source", "source_keys"]
+__all__ = ["DemRoute", "SOURCE_PREFIXES", "build_source", "dem_route", "is_source_spec", "parse_source", "source_keys"]

@@ -1,5 +1,6 @@
 """Figures (matplotlib, PNG): the thesis's ten-panel run figure (a)-(j), the overlay comparing schemes,
-the optimum, energy against horizon, log against simulation and the study's energy surfaces."""
+the optimum, energy against horizon, log against simulation, the study's energy surfaces, and for
+long routes the profile with speed, power and energy along it and the map of a DEM route."""
 
 from __future__ import annotations
 
@@ -9,13 +10,15 @@ from typing import Any, Mapping, Sequence
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.cm  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing  # noqa: E402
-from offroad_mpc.robot.compare import Comparison  # noqa: E402
 from offroad_mpc.report.decimate import display_indices  # noqa: E402
-from offroad_mpc.report.palette import BLUE, GROUND, NO, VERMILLION, look  # noqa: E402
+from offroad_mpc.report.palette import BLACK, BLUE, BLUISH_GREEN, GROUND, NO, VERMILLION, look  # noqa: E402
+from offroad_mpc.report.route_map import MAP_COLOURS, RouteMap, hillshade  # noqa: E402
+from offroad_mpc.robot.compare import Comparison  # noqa: E402
 from offroad_mpc.studies.fit import SurfaceFit  # noqa: E402
 
 PANELS: tuple[tuple[str, str, str], ...] = (
@@ -49,6 +52,17 @@ ENERGY_FLOOR_J = 0.05
 """Lower end of the logarithmic energy axis [J]: the cumulative energy of every run starts at 0."""
 
 
+LOG_ENERGY_SPREAD = 20.0
+"""Energy is drawn on a logarithmic axis when the largest total is more than this many times the
+smallest (a stalled run beside the terrain-aware schemes)."""
+
+
+def log_energy(totals: Sequence[float]) -> bool:
+    """Whether energies with these totals [J] want a logarithmic axis (:data:`LOG_ENERGY_SPREAD`)."""
+    positive = [float(t) for t in totals if t > ENERGY_FLOOR_J]
+    return len(positive) > 1 and max(positive) > LOG_ENERGY_SPREAD * min(positive)
+
+
 def _decimate(signal: Mapping[str, np.ndarray], key: str) -> np.ndarray:
     return display_indices(signal[key], 1000)
 
@@ -68,6 +82,20 @@ def _draw_ground(axis, elevation: tuple[np.ndarray, np.ndarray]) -> None:
     ground.tick_params(labelsize=8)
     axis.set_zorder(ground.get_zorder() + 1)
     axis.patch.set_visible(False)
+
+
+def _save_with_legend(figure, axes: Sequence, columns: int, title: str, path: Path) -> Path:
+    """One legend under the panels naming the traces of ``axes``, the title; write and close."""
+    handles, labels = [], []
+    for axis in axes:
+        h, lab = axis.get_legend_handles_labels()
+        handles += h
+        labels += lab
+    figure.legend(handles, labels, loc="lower center", ncol=columns, fontsize=8, frameon=False)
+    figure.suptitle(title, fontsize=11)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path
 
 
 def ten_panel_figure(
@@ -170,16 +198,7 @@ def overlay_figure(
     current_axis.set_ylabel("I_a [A]")
     for axis in axes.flat:
         axis.grid(alpha=0.3, which="both" if axis is energy_axis else "major")
-    handles, labels = [], []
-    for axis in (speed_axis, energy_axis, figure.axes[-1]):
-        h, lab = axis.get_legend_handles_labels()
-        handles += h
-        labels += lab
-    figure.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
-    figure.suptitle(title, fontsize=11)
-    figure.savefig(path, dpi=90)
-    plt.close(figure)
-    return path
+    return _save_with_legend(figure, (speed_axis, energy_axis, figure.axes[-1]), 4, title, path)
 
 
 def optimum_figure(optimum: OptimalCrossing, elevation: tuple[np.ndarray, np.ndarray], speed_limit_mps: float, path: Path) -> Path:
@@ -297,6 +316,114 @@ def surface_figure(fit: SurfaceFit, rows: list[dict[str, Any]], label: str, metr
     axis.set_zlabel(f"{metric} [J]")
     axis.set_title(f"{label}: R2 {fit.r_squared:.4f}, RMSE {fit.rmse:.3g} J", fontsize=9)
     axis.legend(fontsize=7, loc="upper left")
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path
+
+
+def route_profile_figure(
+    runs: Sequence[tuple[str, Mapping[str, np.ndarray]]],
+    elevation: tuple[np.ndarray, np.ndarray],
+    motor_count: int,
+    speed_limit_mps: float,
+    title: str,
+    path: Path,
+    finish_m: float | None = None,
+) -> Path:
+    """A (long) route along the position: the elevation profile, each run's speed, the electrical
+    power both motors draw and the energy drawn so far (one quantity and unit per panel).
+
+    Parameters
+    ----------
+    runs : sequence of (str, mapping)
+        ``(scheme, signals)``; signals hold ``position_m``, ``speed_mps``, ``energy_drawn_J`` (all
+        motors) and ``input_power_per_motor_W`` (or ``armature_voltage_V`` and ``armature_current_A``).
+    elevation : (numpy.ndarray, numpy.ndarray)
+        Road profile: position [m] and elevation [m] (decimated here for display).
+    motor_count : int
+        Motors driven alike (the per-motor power times this is the robot's).
+    speed_limit_mps : float
+        Drawn as a reference line [m/s].
+    title, path
+        Figure title and PNG file.
+    finish_m : float, optional
+        The finish line [m], drawn in every panel.
+    """
+    figure, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
+    figure.subplots_adjust(left=0.08, right=0.98, bottom=0.1, top=0.93, hspace=0.12)
+    ground_axis, speed_axis, power_axis, energy_axis = axes
+    cut = display_indices(elevation[1], 1500)
+    x, z = elevation[0][cut], elevation[1][cut]
+    ground_axis.fill_between(x, z, z.min() - 0.05 * max(np.ptp(z), 0.1), color=GROUND, lw=0)
+    ground_axis.plot(x, z, color="#8c6d31", lw=0.8, label="road elevation")
+    for name, signal in runs:
+        position = signal["position_m"]
+        cut = display_indices(signal["speed_mps"], 1000)
+        _plot(speed_axis, position[cut], signal["speed_mps"][cut], name, label=name)
+        power = motor_count * robot_power_per_motor(signal)
+        cut = display_indices(power, 1000)
+        _plot(power_axis, position[cut], power[cut], name)
+        cut = display_indices(signal["energy_drawn_J"], 1000)
+        _plot(energy_axis, position[cut], np.maximum(signal["energy_drawn_J"][cut], ENERGY_FLOOR_J), name)
+    if log_energy([signal["energy_drawn_J"][-1] for _, signal in runs]):
+        energy_axis.set_yscale("log")
+        energy_axis.set_ylim(bottom=ENERGY_FLOOR_J)
+    speed_axis.axhline(speed_limit_mps, color=VERMILLION, lw=0.8, ls=":", label=f"speed limit ({speed_limit_mps:g} m/s)")
+    if finish_m is not None:
+        for axis in axes:
+            axis.axvline(finish_m, color="k", lw=0.8, ls="--", label=f"finish line ({finish_m:g} m)" if axis is speed_axis else None)
+    for axis, ylabel in zip(axes, ("elevation [m]", "speed [m/s]", "electrical power, both motors [W]", "energy drawn [J]")):
+        axis.set_ylabel(ylabel, fontsize=9)
+        axis.grid(alpha=0.3)
+        axis.tick_params(labelsize=8)
+    energy_axis.set_xlabel("position along the road [m]")
+    energy_axis.set_xlim(0.0, float(elevation[0][-1]))
+    return _save_with_legend(figure, (ground_axis, speed_axis), 5, title, path)
+
+
+def robot_power_per_motor(signal: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Electrical input power per motor [W]: the logged one, else armature voltage times current (a plan)."""
+    if "input_power_per_motor_W" in signal:
+        return np.asarray(signal["input_power_per_motor_W"])
+    return np.asarray(signal["armature_voltage_V"]) * np.asarray(signal["armature_current_A"])
+
+
+def route_map_figure(route: RouteMap, path: Path, stops: Mapping[str, float] | None = None) -> Path:
+    """The map of a DEM route: the raster around it as a hillshade coloured by elevation, the path
+    from start to finish, and where runs that did not cross stopped.
+
+    Parameters
+    ----------
+    route : RouteMap
+        The route and its raster (:func:`offroad_mpc.report.route_map.route_map`).
+    path : pathlib.Path
+        PNG file to write.
+    stops : mapping of str to float, optional
+        ``scheme -> final road position [m]`` of runs that did not cross, marked on the path.
+    """
+    rgb, norm = hillshade(route)
+    figure, axis = plt.subplots(figsize=(8, 7.5))
+    figure.subplots_adjust(left=0.12, right=0.88, bottom=0.1, top=0.9)
+    axis.imshow(rgb, extent=route.extent, origin="upper", interpolation="bilinear", aspect=route.aspect)
+    axis.plot(route.path_x, route.path_y, color="white", lw=3.2)
+    axis.plot(route.path_x, route.path_y, color=BLACK, lw=1.6, label="route")
+    axis.plot(route.path_x[0], route.path_y[0], "o", color=BLUISH_GREEN, mec="k", ms=8, label="start")
+    axis.plot(route.path_x[-1], route.path_y[-1], "s", color=VERMILLION, mec="k", ms=8, label="finish")
+    for scheme, position in (stops or {}).items():
+        x, y = route.at_road_position(position)
+        axis.plot(x, y, "X", color=look(scheme).colour, mec="k", ms=9, label=f"{scheme} stops ({position:.3g} m)")
+    xlabel, ylabel = route.axis_titles()
+    axis.set_xlabel(xlabel)
+    axis.set_ylabel(ylabel)
+    axis.ticklabel_format(useOffset=False, style="plain")
+    colours = figure.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=MAP_COLOURS), ax=axis, shrink=0.8)
+    colours.set_label("elevation [m]")
+    axis.legend(fontsize=8, loc="best", framealpha=0.85)
+    axis.set_title(
+        f"{route.name}: route of {route.real_length_m / 1000:.3g} km on the ground, driven as a "
+        f"{route.model_scale * route.real_length_m:.3g} m model (1:{1 / route.model_scale:.0f})\n"
+        f"hillshade of the raster (every {route.stride} cell{'s' if route.stride > 1 else ''} drawn), light from the north-west",
+        fontsize=9)
     figure.savefig(path, dpi=90)
     plt.close(figure)
     return path

@@ -1,4 +1,5 @@
-"""Render the figures of ``offroad-mpc run``: one ten-panel figure per run and one overlay."""
+"""Render the figures of ``offroad-mpc run``: one ten-panel figure per run, the overlay, the optimum, and
+for long or real routes the route profile and (over a DEM) the map."""
 
 from __future__ import annotations
 
@@ -11,7 +12,14 @@ from offroad_mpc.control.planning.spatial_dp import OptimalCrossing
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.physics import laws
-from offroad_mpc.report.figures import optimum_figure, overlay_figure, ten_panel_figure
+from offroad_mpc.report.figures import (
+    optimum_figure,
+    overlay_figure,
+    route_map_figure,
+    route_profile_figure,
+    ten_panel_figure,
+)
+from offroad_mpc.report.route_map import RouteMap, route_map
 from offroad_mpc.sim.runner import RunResult
 
 
@@ -37,10 +45,32 @@ class FigureWriter:
         return render_run_figure(result, scenario, self.output)
 
 
+ROUTE_FIGURE_MIN_M = 50.0
+"""Roads at least this long [m] get ``route.png`` (as do roads from real or generated data)."""
+
+
+def is_route(scenario: Scenario, road: Terrain) -> bool:
+    """Whether the run is on a route worth ``route.png``: position-indexed, and long
+    (:data:`ROUTE_FIGURE_MIN_M`) or sampled from data (a DEM, a GPS track, ISO 8608 roughness)."""
+    if scenario.simulation.road_indexing != "position":
+        return False
+    return road.finish_m >= ROUTE_FIGURE_MIN_M or scenario.terrain.source_fields() is not None
+
+
+def route_map_of(scenario: Scenario, road: Terrain) -> RouteMap | None:
+    """The map of the scenario's DEM road (``None`` for any other road or a time-indexed run)."""
+    if scenario.simulation.road_indexing != "position":
+        return None
+    base = Path(scenario.base_directory) if scenario.base_directory else None
+    return route_map(scenario.terrain, base, road)
+
+
 def render_run_figures(results: Sequence[RunResult], road: Terrain, scenario: Scenario, output: Path,
-                       optimum: OptimalCrossing | None = None, per_run: bool = True) -> list[Path]:
-    """Write ``<scheme>.png`` for each run (unless ``per_run`` is False), ``optimum.png`` and
-    ``comparison.png``; return the paths."""
+                       optimum: OptimalCrossing | None = None, per_run: bool = True,
+                       route: RouteMap | None = None) -> list[Path]:
+    """Write ``<scheme>.png`` for each run (unless ``per_run`` is False), ``optimum.png``,
+    ``comparison.png``, ``route.png`` on a route (:func:`is_route`) and ``route_map.png`` when
+    ``route`` (the map of a DEM road) is given; return the paths."""
     paths = []
     indexing = scenario.simulation.road_indexing
     if per_run:
@@ -65,6 +95,15 @@ def render_run_figures(results: Sequence[RunResult], road: Terrain, scenario: Sc
             crossings,
         )
     )
+    if is_route(scenario, road):
+        profile = (np.concatenate([road.edges_m, [road.finish_m * 1.05]]),
+                   np.asarray(road.elevation_at(np.concatenate([road.edges_m, [road.finish_m * 1.05]]))))
+        paths.append(route_profile_figure(runs, profile, scenario.robot.motor_count, scenario.simulation.speed_limit_mps,
+                                          f"Along the route {road.name} ({road.finish_m:.4g} m): speed, power and energy drawn",
+                                          output / "route.png", road.finish_m))
+    if route is not None:
+        stops = {r.scheme: float(r.summary.final_position_m) for r in results if not r.summary.crossed}
+        paths.append(route_map_figure(route, output / "route_map.png", stops))
     return paths
 
 

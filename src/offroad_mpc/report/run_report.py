@@ -9,6 +9,7 @@ the CSVs on disk keep every sample.
 
 from __future__ import annotations
 
+import base64
 import html
 import json
 from pathlib import Path
@@ -23,7 +24,7 @@ from offroad_mpc.core.io import atomic_write_text
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.report import html as page
 from offroad_mpc.report.decimate import display_indices
-from offroad_mpc.report.figures import PANEL_SHORT, PANELS
+from offroad_mpc.report.figures import ENERGY_FLOOR_J, PANEL_SHORT, PANELS, log_energy, robot_power_per_motor
 from offroad_mpc.report.palette import (
     BLACK,
     BLUE,
@@ -38,6 +39,7 @@ from offroad_mpc.report.palette import (
     look,
 )
 from offroad_mpc.report.render import OPTIMUM_PLAN, optimum_signals
+from offroad_mpc.report.route_map import RouteMap, colour_scale, hillshade, png_bytes
 from offroad_mpc.sim.runner import RunResult
 
 BUCKETS = 700
@@ -54,8 +56,28 @@ LEDGER_USES: tuple[tuple[str, str, str], ...] = (
     ("rolling_loss_J", "rolling resistance", SKY_BLUE),
     ("slip_loss_J", "wheel slip", GREY),
 )
-"""Losses of the ledger in ``energy_balance_J`` (a term the plant does not model, such as slip, is
-absent from the record and so from the report)."""
+"""Losses of the ledger in ``energy_balance_J`` with their labels and colours (a term the plant does not
+model is absent from the record and so from the report; any other ``*_loss_J`` term of the record is
+drawn too, labelled by its key: :func:`loss_terms`)."""
+
+OTHER_LOSS_COLOURS = ("#6b4c9a", "#8c6d31", "#3b7ea1", "#b35806")
+"""Colours of loss terms that :data:`LEDGER_USES` does not name (a loss a later plant models)."""
+
+
+def loss_terms(records: Sequence[dict[str, Any]]) -> list[tuple[str, str, str]]:
+    """The losses the records' ledgers hold, as (key, label, colour): the known ones of
+    :data:`LEDGER_USES` in its order, then any other ``*_loss_J`` term, labelled by its key."""
+    present = list(dict.fromkeys(k for r in records for k in r["energy_balance_J"]))
+    known = [term for term in LEDGER_USES if term[0] in present]
+    names = {key for key, _, _ in LEDGER_USES}
+    others = [key for key in present if key.endswith("_loss_J") and key not in names]
+    return known + [(key, key.removesuffix("_J").replace("_", " "), OTHER_LOSS_COLOURS[i % len(OTHER_LOSS_COLOURS)])
+                    for i, key in enumerate(others)]
+
+
+def slip_modelled(records: Sequence[dict[str, Any]]) -> bool:
+    """Whether a ledger holds a wheel-slip loss (a plant that models slip)."""
+    return any("slip" in key for r in records for key in r["energy_balance_J"])
 
 LEDGER_STORES: tuple[tuple[str, str, str], ...] = (
     ("kinetic_energy_change_J", "kinetic energy", BLUISH_GREEN),
@@ -103,44 +125,66 @@ def summary_columns(window_s: float | None) -> list[page.Column]:
     ]
 
 
+ANNOTATED_SEGMENTS = 12
+"""Most segments whose slope is written on the road profile (a sampled route has thousands)."""
+
+
+def road_line(road: Terrain, end_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The road's elevation at its segment edges up to ``end_m`` (exact: the profile is piecewise
+    straight), level beyond the finish, min-max decimated for display."""
+    x = np.concatenate([road.edges_m[road.edges_m <= end_m], [end_m]])
+    z = np.asarray(road.elevation_at(x))
+    cut = display_indices(z, 2 * BUCKETS)
+    return x[cut], z[cut]
+
+
 def profile_figure(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], road: Terrain, scenario: dict[str, Any],
                    position_indexed: bool) -> go.Figure:
-    """The road's elevation, each scheme's speed and the electrical power of both motors, against
-    position (schemes toggle together in all three rows)."""
+    """The road's elevation, each scheme's speed, the electrical power of both motors and the energy
+    drawn so far, against position (schemes toggle together in all rows)."""
     motors = scenario["robot"]["motor_count"]
     finish = scenario["terrain"]["finish_m"]
     limit = scenario["simulation"]["speed_limit_mps"]
-    rows = 3 if position_indexed else 2
-    titles = (["road profile", "speed", "electrical input power, both motors"] if position_indexed
-              else ["speed", "electrical input power, both motors"])
-    fig = make_subplots(rows=rows, cols=1, shared_xaxes=True, vertical_spacing=0.07, subplot_titles=titles)
+    logarithmic = log_energy([signal["energy_drawn_J"][-1] for _, signal in runs])
+    titles = ["speed", "electrical input power, both motors",
+              "energy drawn from the battery, both motors" + (" (log scale)" if logarithmic else "")]
     if position_indexed:
-        x = np.linspace(0.0, finish * 1.1, 600)
-        z = np.asarray(road.elevation_at(x))
-        bottom = float(z.min()) - 0.1
+        titles.insert(0, "road profile")
+    rows = len(titles)
+    fig = make_subplots(rows=rows, cols=1, shared_xaxes=True, vertical_spacing=0.06, subplot_titles=titles)
+    if position_indexed:
+        x, z = road_line(road, finish * 1.1)
+        depth = max(float(np.ptp(z)), 0.1)
+        bottom = float(z.min()) - 0.1 * depth
         fig.add_trace(go.Scatter(x=x, y=np.full(len(x), bottom), mode="lines", line={"width": 0}, showlegend=False,
                                  hoverinfo="skip", legendgroup="road"), row=1, col=1)
-        fig.add_trace(go.Scatter(x=x, y=z, mode="lines", name="road elevation", fill="tonexty", fillcolor=GROUND,
-                                 line={"color": "#8c6d31", "width": 1}, legendgroup="road",
+        fig.add_trace(go.Scatter(x=_float32(x), y=_float32(z), mode="lines", name="road elevation", fill="tonexty",
+                                 fillcolor=GROUND, line={"color": "#8c6d31", "width": 1}, legendgroup="road",
                                  hovertemplate="%{x:.3f} m: elevation %{y:.3f} m<extra></extra>"), row=1, col=1)
-        start = 0.0
-        for segment in scenario["terrain"].get("segments", []):
-            middle = start + 0.5 * segment["length_m"]
-            fig.add_annotation(x=middle, y=float(road.elevation_at(np.array([middle]))[0]), text=f"{segment['slope_deg']:g}°",
-                               showarrow=False, yshift=14, row=1, col=1)
-            start += segment["length_m"]
-        fig.update_yaxes(page.axis("elevation [m]", range=[bottom, float(z.max()) + 0.15]), row=1, col=1)
-    speed_row, power_row = rows - 1, rows
+        segments = scenario["terrain"].get("segments", [])
+        if len(segments) <= ANNOTATED_SEGMENTS:
+            start = 0.0
+            for segment in segments:
+                middle = start + 0.5 * segment["length_m"]
+                fig.add_annotation(x=middle, y=float(road.elevation_at(np.array([middle]))[0]), text=f"{segment['slope_deg']:g}°",
+                                   showarrow=False, yshift=14, row=1, col=1)
+                start += segment["length_m"]
+        fig.update_yaxes(page.axis("elevation [m]", range=[bottom, float(z.max()) + 0.15 * depth]), row=1, col=1)
+    speed_row, power_row, energy_row = rows - 2, rows - 1, rows
     for name, signal in runs:
-        cut = display_indices(signal["speed_mps"], BUCKETS)
-        fig.add_trace(_line(name, signal["position_m"][cut], signal["speed_mps"][cut], "%{x:.3f} m: %{y:.3f} m/s"),
-                      row=speed_row, col=1)
-        power = motors * (signal["input_power_per_motor_W"] if "input_power_per_motor_W" in signal
-                          else signal["armature_voltage_V"] * signal["armature_current_A"])
-        cut = display_indices(power, BUCKETS)
+        position = signal["position_m"]
         shape = "hv" if name == OPTIMUM_PLAN else "linear"
-        fig.add_trace(_line(name, signal["position_m"][cut], power[cut], "%{x:.3f} m: %{y:.3f} W", shape, showlegend=False),
+        cut = display_indices(signal["speed_mps"], BUCKETS)
+        fig.add_trace(_line(name, position[cut], signal["speed_mps"][cut], "%{x:.3f} m: %{y:.3f} m/s"),
+                      row=speed_row, col=1)
+        power = motors * robot_power_per_motor(signal)
+        cut = display_indices(power, BUCKETS)
+        fig.add_trace(_line(name, position[cut], power[cut], "%{x:.3f} m: %{y:.3f} W", shape, showlegend=False),
                       row=power_row, col=1)
+        cut = display_indices(signal["energy_drawn_J"], BUCKETS)
+        energy = signal["energy_drawn_J"][cut]
+        fig.add_trace(_line(name, position[cut], np.maximum(energy, ENERGY_FLOOR_J) if logarithmic else energy,
+                            "%{x:.3f} m: %{y:.4g} J drawn", showlegend=False), row=energy_row, col=1)
     fig.add_trace(go.Scatter(x=[0.0, finish * 1.1], y=[limit, limit], mode="lines", name=f"speed limit {limit:g} m/s",
                              line={"color": VERMILLION, "dash": "dot", "width": 1}, hoverinfo="skip"), row=speed_row, col=1)
     for row in range(1, rows + 1):
@@ -151,8 +195,55 @@ def profile_figure(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], road: T
     fig.update_xaxes(showgrid=True, gridcolor="#e5e5e5")
     fig.update_yaxes(page.axis("speed [m/s]"), row=speed_row, col=1)
     fig.update_yaxes(page.axis("power [W]"), row=power_row, col=1)
+    fig.update_yaxes(page.axis("energy drawn [J]", type="log" if logarithmic else "linear"), row=energy_row, col=1)
     fig.update_layout(page.layout(hovermode="x unified", legend={"title": {"text": "schemes"}},
-                                  title={"text": "Along the road: speed and electrical power of every scheme"}))
+                                  title={"text": "Along the road: speed, electrical power and energy drawn of every scheme"}))
+    return fig
+
+
+def map_figure(route: RouteMap, records: Sequence[dict[str, Any]]) -> go.Figure:
+    """The map of a DEM route: the raster's hillshade as a background image, the path (hover: the
+    distance on the ground, the road position of the robot-scale model and the elevation), start,
+    finish and where each run that did not cross stopped."""
+    rgb, norm = hillshade(route)
+    west, east, south, north = route.extent
+    fig = go.Figure()
+    fig.add_layout_image(source="data:image/png;base64," + base64.b64encode(png_bytes(rgb)).decode("ascii"),
+                         xref="x", yref="y", x=west, y=north, sizex=east - west, sizey=north - south,
+                         sizing="stretch", layer="below", xanchor="left", yanchor="top")
+    road_position = route.model_scale * route.path_distance_m
+    custom = np.column_stack([route.path_distance_m, road_position, route.path_elevation_m]).astype(np.float32)
+    fig.add_trace(go.Scatter(x=route.path_x, y=route.path_y, mode="lines", line={"color": "white", "width": 7},
+                             hoverinfo="skip", showlegend=False, name="route outline"))
+    fig.add_trace(go.Scatter(
+        x=route.path_x, y=route.path_y, mode="lines+markers", name="route (dots: its elevation)",
+        line={"color": BLACK, "width": 4},
+        marker={"size": 5, "color": route.path_elevation_m, "colorscale": colour_scale(), "cmin": norm.vmin, "cmax": norm.vmax,
+                "colorbar": {"title": {"text": "elevation [m]"}, "len": 0.8}},
+        customdata=custom,
+        hovertemplate="%{customdata[0]:.0f} m along the route on the ground (road position %{customdata[1]:.3f} m):"
+                      " elevation %{customdata[2]:.1f} m<extra></extra>"))
+    fig.add_trace(go.Scatter(x=route.path_x[:1], y=route.path_y[:1], mode="markers", name="start",
+                             marker={"symbol": "circle", "size": 12, "color": BLUISH_GREEN, "line": {"color": BLACK, "width": 1}}))
+    fig.add_trace(go.Scatter(x=route.path_x[-1:], y=route.path_y[-1:], mode="markers", name="finish",
+                             marker={"symbol": "square", "size": 12, "color": VERMILLION, "line": {"color": BLACK, "width": 1}}))
+    for record in records:
+        if record["crossed"] or record.get("final_position_m") is None:
+            continue
+        x, y = route.at_road_position(record["final_position_m"])
+        fig.add_trace(go.Scatter(x=np.atleast_1d(x), y=np.atleast_1d(y), mode="markers",
+                                 name=f"{record['scheme']} stops at {record['final_position_m']:.3g} m",
+                                 marker={"symbol": "x", "size": 12, "color": look(record["scheme"]).colour,
+                                         "line": {"color": BLACK, "width": 1}}))
+    xtitle, ytitle = route.axis_titles()
+    fig.update_xaxes(page.axis(xtitle, range=[west, east], showgrid=False, constrain="domain",
+                               tickformat=".3f" if route.geographic else ""))
+    fig.update_yaxes(page.axis(ytitle, range=[south, north], showgrid=False, scaleanchor="x", scaleratio=route.aspect,
+                               tickformat=".3f" if route.geographic else ""))
+    fig.update_layout(page.layout(
+        title={"text": f"{html.escape(route.name)}: {route.real_length_m / 1000:.3g} km on the ground, driven as a "
+                       f"{route.model_scale * route.real_length_m:.3g} m model (1:{1 / route.model_scale:.0f})"},
+        legend={"orientation": "h", "x": 0.0, "y": -0.12, "yanchor": "top"}))
     return fig
 
 
@@ -194,7 +285,7 @@ def ledger(record: dict[str, Any], signal: Mapping[str, np.ndarray]) -> tuple[di
     ledger's residual)."""
     terms = record["energy_balance_J"]
     sources = {"drawn from the battery": float(signal["energy_drawn_J"][-1])}
-    uses = {label: terms[key] for key, label, _ in LEDGER_USES if key in terms}
+    uses = {label: terms[key] for key, label, _ in loss_terms([record]) if key in terms}
     uses["returned to the battery (regenerated)"] = regenerated_J(record, signal)
     for key, label, _ in LEDGER_STORES:
         value = terms.get(key, 0.0)
@@ -208,7 +299,7 @@ def ledger(record: dict[str, Any], signal: Mapping[str, np.ndarray]) -> tuple[di
 def ledger_figure(records: Sequence[dict[str, Any]], signals: Mapping[str, Mapping[str, np.ndarray]]) -> go.Figure:
     """Per scheme (one panel each, its own energy scale: a stalled run spends a hundred times what the
     terrain-aware schemes spend), where the energy came from stacked beside where it went."""
-    colours = {label: colour for _, label, colour in LEDGER_USES}
+    colours = {label: colour for _, label, colour in loss_terms(records)}
     colours["drawn from the battery"] = BLACK
     colours["returned to the battery (regenerated)"] = "#555555"
     for _, label, colour in LEDGER_STORES:
@@ -233,8 +324,8 @@ def ledger_figure(records: Sequence[dict[str, Any]], signals: Mapping[str, Mappi
                     hovertemplate=f"{html.escape(record['scheme'])}<br>{html.escape(label)}: %{{y:.4g}} J<extra></extra>"),
                     row=row, col=col)
                 shown.add(label)
-        fig.update_yaxes(page.axis("energy [J]" if col == 1 else ""), row=row, col=col)
-        fig.update_xaxes(categoryorder="array", categoryarray=["sources", "uses"], row=row, col=col)
+        fig.update_yaxes(page.axis("energy [J]"), row=row, col=col)  # each panel its own scale
+        fig.update_xaxes(page.axis("", categoryorder="array", categoryarray=["sources", "uses"], showgrid=False), row=row, col=col)
     fig.update_layout(page.layout(barmode="stack", title={"text": "Energy ledger per scheme over the whole run, both motors [J]"},
                                   legend={"title": {"text": "terms"}}, bargap=0.25))
     return fig
@@ -263,8 +354,25 @@ def _intro(document: dict[str, Any], road: Terrain) -> str:
             f'{html.escape(str(generated.get("utc", "")))} from <code>summary.json</code> beside this file.</p>')
 
 
+SCENARIO_SEGMENTS = 40
+"""Most road segments listed in the page's scenario tables (summary.json keeps them all)."""
+
+
+def scenario_shown(scenario: dict[str, Any]) -> dict[str, Any]:
+    """The scenario as the page lists it: a sampled road of more than :data:`SCENARIO_SEGMENTS`
+    segments summarised (count, length and slope range), everything else as run."""
+    segments = scenario["terrain"].get("segments", [])
+    if len(segments) <= SCENARIO_SEGMENTS:
+        return scenario
+    slopes = [segment["slope_deg"] for segment in segments]
+    lengths = [segment["length_m"] for segment in segments]
+    summary = (f"{len(segments)} segments (listed in summary.json), {min(lengths):.3g} .. {max(lengths):.3g} m long, "
+               f"slopes {min(slopes):.3g} .. {max(slopes):.3g} deg")
+    return {**scenario, "terrain": {**scenario["terrain"], "segments": summary}}
+
+
 def run_report(document: dict[str, Any], results: Sequence[RunResult], road: Terrain,
-               optimum: OptimalCrossing | None = None) -> tuple[str, list[go.Figure]]:
+               optimum: OptimalCrossing | None = None, route: RouteMap | None = None) -> tuple[str, list[go.Figure]]:
     """The HTML of the run report and its figures.
 
     Parameters
@@ -278,6 +386,8 @@ def run_report(document: dict[str, Any], results: Sequence[RunResult], road: Ter
     optimum : OptimalCrossing, optional
         The dynamic program's plan, drawn as "optimum (DP plan)" (the table shows the certified
         optimum of ``summary.json``).
+    route : RouteMap, optional
+        The map of a DEM road (:func:`offroad_mpc.report.route_map.route_map`), drawn in its own section.
 
     Returns
     -------
@@ -299,7 +409,7 @@ def run_report(document: dict[str, Any], results: Sequence[RunResult], road: Ter
     profile = profile_figure(runs, road, scenario, position_indexed)
     panels = panel_figure(panel_runs)
     with_ledger = [r for r in records if r["energy_balance_J"] and r["scheme"] in signals]
-    figures = [profile, panels]
+    figures = [profile]
     window = scenario["simulation"]["window_s"]
     optimum_record = next((r for r in records if r["scheme"] == "optimum"), None)
     ratio_note = (f"the optimum ({optimum_record['optimum']['reported']}, certified: "
@@ -317,8 +427,18 @@ def run_report(document: dict[str, Any], results: Sequence[RunResult], road: Ter
           f"and no as well as the colours.</p>"))]
     sections.append(page.Section("road", "Along the road", page.figure(
         profile, "plot-profile", "Road profile, each scheme's speed and the electrical input power of both motors against "
-        "position. The optimum is the dynamic program's plan. Legend: click hides or shows a scheme in every row, "
-        "double-click shows it alone; drag to zoom, double-click the plot to reset.", 950 if position_indexed else 700)))
+        "position, and the energy each has drawn from the battery so far. The optimum is the dynamic program's plan. "
+        "Legend: click hides or shows a scheme in every row, double-click shows it alone; drag to zoom, double-click "
+        "the plot to reset.", 1150 if position_indexed else 900)))
+    if route is not None:
+        route_fig = map_figure(route, records)
+        figures.append(route_fig)
+        sections.append(page.Section("map", "Map of the route", page.figure(
+            route_fig, "plot-map", f"The route over the elevation raster {route.name} (hillshade, light from the north-west, "
+            f"coloured by elevation; every {route.stride} raster cell drawn), from start (circle) to finish (square); crosses "
+            "mark where a run that did not cross stopped. Hover on the route for the distance on the ground, the position on "
+            "the robot-scale road and the elevation.", 760)))
+    figures.append(panels)
     sections.append(page.Section("panels", "Panels (a)-(j)", page.figure(
         panels, "plot-panels", "The ten panels of the thesis's run figure for every scheme against time, zoom linked on the "
         "time axis. The optimum's plan appears in (f), (g) and (i), where it has values (voltage and current per "
@@ -331,17 +451,19 @@ def run_report(document: dict[str, Any], results: Sequence[RunResult], road: Ter
         sections.append(page.Section("ledger", "Energy ledger", page.figure(
             ledger_fig, "plot-ledger", "Where each run's electrical energy went, beside where it came from: the energy drawn "
             "from the battery plus the stored energy released equals the losses, the energy returned to the battery "
-            "and the stored energy gained. Slip is not modelled by the plant (summary.json warns where the wheels "
-            "would slip). Each scheme has its own energy scale.", 380 * -(-len(with_ledger) // 4) + 120)
+            "and the stored energy gained. " + ("Wheel slip is modelled: its loss is a term of the ledger. "
+            if slip_modelled(with_ledger) else "Slip is not modelled by the plant (summary.json warns where the wheels "
+            "would slip). ") + "Each scheme has its own energy scale.", 380 * -(-len(with_ledger) // 4) + 120)
             + note + f"<details><summary>The ledger in numbers</summary>{ledger_table(with_ledger, signals)}</details>"))
-    sections.append(page.Section("scenario", "Scenario as run", page.key_values(scenario, "summary.json scenario")
-                                 + f'<details><summary>JSON</summary><pre>{html.escape(json.dumps(scenario, indent=1))}</pre></details>'))
+    shown = scenario_shown(scenario)
+    sections.append(page.Section("scenario", "Scenario as run", page.key_values(shown, "summary.json scenario")
+                                 + f'<details><summary>JSON</summary><pre>{html.escape(json.dumps(shown, indent=1))}</pre></details>'))
     title = f"offroad-mpc run on {road.name}"
     return page.page(title, _intro(document, road), sections, full_library=False), figures
 
 
 def write_run_report(path: Path, summary_path: Path, results: Sequence[RunResult], road: Terrain,
-                     optimum: OptimalCrossing | None = None) -> Path:
+                     optimum: OptimalCrossing | None = None, route: RouteMap | None = None) -> Path:
     """Write ``report.html`` of a run from the ``summary.json`` the run wrote and its results.
 
     Parameters
@@ -350,7 +472,7 @@ def write_run_report(path: Path, summary_path: Path, results: Sequence[RunResult
         The HTML file to write.
     summary_path : pathlib.Path
         The run's ``summary.json`` (read back: the report shows what the file says).
-    results, road, optimum
+    results, road, optimum, route
         As for :func:`run_report`.
 
     Returns
@@ -359,6 +481,6 @@ def write_run_report(path: Path, summary_path: Path, results: Sequence[RunResult
         ``path``.
     """
     document = json.loads(Path(summary_path).read_text())
-    text, _ = run_report(document, results, road, optimum)
+    text, _ = run_report(document, results, road, optimum, route)
     atomic_write_text(path, text)
     return path
