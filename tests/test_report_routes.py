@@ -141,3 +141,35 @@ def test_report_html_of_a_dem_route(dem_run):
     # the run that stopped short is marked where it stopped
     assert not results[0].summary.crossed
     assert any((t.name or "").startswith("pid_voltage stops") for t in route_figure.data)
+
+
+def test_route_map_of_a_projected_geotiff_with_a_wgs84_route(tmp_path, monkeypatch):
+    rasterio = pytest.importorskip("rasterio")
+    pyproj = pytest.importorskip("pyproj")
+    from test_geodata import plane_raster, write_geotiff
+
+    # the plane z = 100 + 0.05 x - 0.02 y on a 2 m UTM grid, a route given in WGS84 (GeoJSON's CRS)
+    file = write_geotiff(tmp_path / "plane.tif", rasterio, crs="EPSG:32616")
+    utm = np.array([(500_010.0, 4_000_100.0), (500_085.0, 4_000_015.0)])
+    lon, lat = pyproj.Transformer.from_crs("EPSG:32616", "EPSG:4326", always_xy=True).transform(utm[:, 0], utm[:, 1])
+    route_file = tmp_path / "route.geojson"
+    route_file.write_text(json.dumps({"type": "LineString", "coordinates": np.column_stack([lon, lat]).tolist()}))
+    scenario = Scenario().with_changes(terrain={"dem": str(file), "route": str(route_file), "length_m": 10.0})
+    road = scenario.build_terrain()
+    route = route_map_of(scenario, road)
+    assert not route.geographic and route.axis_titles() == ("easting [m]", "northing [m]") and route.aspect == 1.0
+    assert (route.path_x[0], route.path_y[0]) == pytest.approx(tuple(utm[0]), abs=1e-6)
+    assert (route.path_x[-1], route.path_y[-1]) == pytest.approx(tuple(utm[1]), abs=1e-6)
+    _, plane = plane_raster()
+    assert route.path_elevation_m == pytest.approx(plane(route.path_x, route.path_y), abs=1e-9)
+    # the ground length is the geodesic's (the grid distance differs by UTM's scale factor 0.9996)
+    geodesic = pyproj.Geod(ellps="WGS84").inv(lon[0], lat[0], lon[1], lat[1])[2]
+    assert route.real_length_m == pytest.approx(geodesic, rel=1e-6)
+    assert route.model_scale == pytest.approx(road.finish_m / geodesic, rel=1e-12)
+    assert route.cell_m == (2.0, 2.0)  # the hillshade's cells on the ground (2 m UTM cells, stride 1)
+    labels = Labels(monkeypatch)
+    results = run_schemes(short(scenario, 1.0), ["open_loop_voltage"])
+    paths = render_run_figures(results, road, short(scenario, 1.0), tmp_path, per_run=False, route=route)
+    assert "route_map.png" in {p.name for p in paths}
+    assert labels.figures["route_map.png"][0][:2] == ("easting [m]", "northing [m]")
+    not_blank(tmp_path / "route_map.png")
