@@ -117,7 +117,7 @@ def job_run(length: float, scheme: str) -> dict:
             "real_time_factor": scenario.simulation.duration_s / wall, "crossed": summary.crossed,
             "practicable": summary.practicable, "crossing_time_s": summary.crossing_time_s,
             "energy_drawn_to_cross_J": summary.energy_drawn_to_cross_J, "max_speed_mps": summary.max_speed_mps,
-            "compute_s": controller["compute_s"], "log_rows": len(result.trajectory.log),
+            "compute_s": result.trajectory.compute_s, "log_rows": len(result.trajectory.log),
             "replans": controller.get("replans", controller.get("economic_replans")),
             "switches": controller.get("switches"), "sections": summary.sections, "peak_MB": _peak_mb()}
 

@@ -155,3 +155,20 @@ def test_supervisory_switches_without_a_voltage_jump(short_scenario):
     economic = settings["economic_mpc"]
     assert economic["replans"] > 0
     assert settings["speed_loop_steps"] > 0 and settings["economic_steps"] > 0
+
+
+@pytest.mark.slow
+def test_the_1km_route_economic_mpc_and_supervisory_against_the_optimum():
+    """The issue's measurement on the shipped 1 km scenario (benchmarks/long_route.py prints it)."""
+    scenario = Scenario.load(SCENARIO)
+    terrain = scenario.build_terrain()
+    planner = SpatialPlanner(scenario.robot, "energy_drawn", scenario.simulation.speed_limit_mps,
+                             scenario.planning.dx_m, scenario.planning.dv_mps)
+    optimum, _ = route_crossing(planner, terrain, scenario.simulation.window)
+    alone_run, supervised_run = run_scheme(scenario, "economic_mpc"), run_scheme(scenario, "supervisory")
+    alone, supervised = alone_run.summary, supervised_run.summary
+    assert alone.practicable and supervised.practicable
+    assert alone.energy_drawn_to_cross_J <= 1.03 * optimum.energy_drawn_J
+    assert all(row["crossed"] for row in alone.sections)
+    assert supervised_run.trajectory.compute_s <= 0.3 * alone_run.trajectory.compute_s
+    assert supervised.energy_drawn_to_cross_J <= 1.02 * alone.energy_drawn_to_cross_J

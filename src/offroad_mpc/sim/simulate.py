@@ -50,6 +50,8 @@ class Trajectory:
     command: np.ndarray
     controller_settings: dict[str, Any] = field(default_factory=dict)
     log_rows: LogRows = "substep"
+    compute_s: float = 0.0
+    """Wall time spent in the controller's steps [s] (a measurement: not part of the run's summary)."""
 
     def column(self, name: str) -> np.ndarray:
         return self.log[:, LOG_COLUMNS.index(name)]
@@ -71,7 +73,7 @@ def simulate(
 
     The controller is called every ``controller.period_s`` with the measurement at that instant
     and the road map; its command is held on the converter in between; the wall time spent in its
-    steps is ``controller_settings["compute_s"]`` [s]. ``log_rows = "period"``
+    steps is the trajectory's ``compute_s`` [s]. ``log_rows = "period"``
     keeps one log row per control period, or per ``log_every_s`` (rounded to whole periods) where
     that is longer (memory and the later signal computations fall by the number of sub-steps per
     row; the integration is the same; ``saturated`` is then the fraction of the row's interval).
@@ -152,6 +154,7 @@ def simulate(
         manipulated_variable=controller.manipulated_variable,
         log=log,
         command=command,
-        controller_settings={**controller.describe(), "compute_s": compute_s},
+        controller_settings=controller.describe(),
+        compute_s=compute_s,
         log_rows=log_rows,
     )

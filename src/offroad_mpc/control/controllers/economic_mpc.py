@@ -17,8 +17,10 @@ gives that current at mid-period speed.
   (the plan from any speed has settled to the cruise speed well within the cap), so the cost of
   a re-plan is bounded by the window, not by the route. It is kept per time multiplier.
 * **Re-planning**: the cost-to-go is recomputed from the robot's grid position when the window's
-  end has moved by ``replan_distance_m`` (or the map changed); with the finish in view it does not
-  change, and every control period is one minimisation from the measured state.
+  end has moved by ``replan_distance_m`` (or the map changed), and every period while the robot is
+  at rest short of the finish (so that the deadline is checked there); with the finish in view it
+  does not change, and every control period is one minimisation from the measured state.
+  :meth:`EconomicMPC.engage` makes it plan afresh (a supervisor handing over to it).
 * **The deadline** (finish within the metrics window) is met by the multiplier ``lambda`` on time,
   found by bisection when the plan from the measured state would arrive late.
 * **When the road it sees cannot be crossed from rest at the start**, it tries a run-up backwards
