@@ -1,0 +1,52 @@
+"""The economic MPC on terrain it was not tuned on (issue 13): a seeded sample of the irregular
+corpus and two cells of the slope grid, each against the crossability oracle and the certified
+optimum. The full corpus and the 5 x 5 grid are `benchmarks/corpus.py` (and the slow test below)."""
+
+import pytest
+
+from offroad_mpc.core.scenario import Scenario, TerrainSpec
+from offroad_mpc.studies import crossing_benchmark
+from offroad_mpc.studies.corpus import corpus
+
+WORST_OVER_OPTIMUM = 1.05
+"""Issue 13's bound on the energy drawn to cross over the certified optimum, on every crossable road."""
+
+
+def check(rows):
+    summary = crossing_benchmark.summary(rows, ("economic_mpc",))
+    # the optimum and the oracle (maximum effort in the plant) are independent: they must agree
+    assert summary["disagreements"] == []
+    assert summary["optimum_certified"] == sum(r["optimum_crossed"] for r in rows)
+    ours = summary["economic_mpc"]
+    assert ours["missed"] == [], ours
+    assert ours["speed_limit_breaches"] == []
+    assert ours["over_optimum_worst"] is None or ours["over_optimum_worst"] <= WORST_OVER_OPTIMUM, ours
+    for row in rows:
+        if row["crossable"]:
+            # never below the optimum it is measured against (beyond the tracking tolerance)
+            assert row["economic_mpc"]["over_optimum"] >= 0.995, row["case"]
+    return summary
+
+
+def test_economic_mpc_near_the_certified_optimum_on_unseen_roads():
+    # two short-window entries, one a heavier robot whose climb is steeper than its stall gradeability
+    # (the rough profiles' certification takes 30-40 s of CPU each: they are the slow test's)
+    chosen = {"staircase-up-1-nominal", "momentum-climb-1-m8"}
+    cases = [(entry.id, entry.scenario()) for entry in corpus() if entry.id in chosen]
+    assert len(cases) == len(chosen)
+    cases += [(f"ditch {d:g}/{u:g}", Scenario().with_changes(terrain=TerrainSpec(downhill_deg=d, uphill_deg=u)))
+              for d, u in ((-11.75, 13.0), (0.0, 13.0))]
+    rows = crossing_benchmark.run(cases, ("economic_mpc",), workers=1)
+    summary = check(rows)
+    by_case = {r["case"]: r for r in rows}
+    # -11.75/13 is crossable only with the momentum of the drop; 0/13 (a 13 deg climb after a level
+    # approach, beyond the 12.05 deg stall gradeability) is not, and the economic MPC must not try
+    assert by_case["ditch -11.75/13"]["crossable"] and not by_case["ditch 0/13"]["crossable"]
+    assert not by_case["ditch 0/13"]["economic_mpc"]["crossed"]
+    assert summary["crossable"] >= 3
+
+
+@pytest.mark.slow
+def test_economic_mpc_on_the_whole_corpus():
+    rows = crossing_benchmark.run([(entry.id, entry.scenario()) for entry in corpus()], ("economic_mpc",))
+    check(rows)
