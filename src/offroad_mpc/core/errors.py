@@ -16,17 +16,39 @@ class InputError(ValueError):
     """
 
 
+def _submodel(annotation: Any) -> type[BaseModel] | None:
+    """The model class of a field's annotation (``X`` or ``X | None``), if it is one."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for argument in getattr(annotation, "__args__", ()):
+        if isinstance(argument, type) and issubclass(argument, BaseModel):
+            return argument
+    return None
+
+
+def _model_at(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The (sub)model that holds the field at ``loc`` (``loc`` without the field itself)."""
+    for part in loc:
+        if model is None or not isinstance(part, str) or part not in model.model_fields:
+            return None
+        model = _submodel(model.model_fields[part].annotation)
+    return model
+
+
+def known_fields(model: type[BaseModel] | None, loc: tuple[Any, ...] = ()) -> list[str]:
+    """The field names of the (sub)model at ``loc`` (for "unknown field" messages)."""
+    holder = _model_at(model, loc)
+    if holder is None:
+        return []
+    return [name for name, field in holder.model_fields.items() if not field.exclude]
+
+
 def _allowed_range(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> str | None:
     """Describe the bounds declared on a model field, e.g. ``(0, 1]`` or ``> 0``."""
-    field = None
-    for part in loc:
-        if model is None or not isinstance(part, str):
-            return None
-        field = model.model_fields.get(part)
-        if field is None:
-            return None
-        annotation = field.annotation
-        model = annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else None
+    if not loc:
+        return None
+    holder = _model_at(model, loc[:-1])
+    field = holder.model_fields.get(loc[-1]) if holder is not None and isinstance(loc[-1], str) else None
     if field is None:
         return None
     lower = upper = None
@@ -62,9 +84,13 @@ def input_error_from_validation(
     if first.get("type") == "missing":
         return InputError(f"{field}: required field is missing")
     if first.get("type") == "extra_forbidden":
-        return InputError(f"{field}: unknown field (value {value!r}); check the spelling")
+        known = known_fields(model, loc[:-1])
+        listed = f"; known: {', '.join(known)}" if known else "; check the spelling"
+        return InputError(f"{field}: unknown field (value {value!r}){listed}")
     allowed = _allowed_range(model, loc)
     message = str(first.get("msg", "invalid value"))
+    if isinstance(value, bool) and first.get("type") in ("float_type", "int_type"):
+        message += " (true and false are not numbers)"
     message = message.removeprefix("Value error, ")
     text = f"{field} = {value!r} is invalid: {message}"
     if allowed is not None:

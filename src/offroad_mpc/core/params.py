@@ -9,14 +9,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError, model_validator
 
 from offroad_mpc.core.errors import InputError, input_error_from_validation
+from offroad_mpc.core.settings import STRICT, Settings
 
 GRAVITY_MPS2 = 9.81
 
 
-class RobotParams(BaseModel):
+class RobotParams(Settings):
     """Parameters of the two-motor robot.
 
     Defaults are the thesis's Table 2-1 (Dr Robot X80 with Canon FP-38 motors), with the
@@ -24,7 +25,7 @@ class RobotParams(BaseModel):
     of the design brief for the sign functions of rolling resistance and brush drop.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(**STRICT, frozen=True)
 
     mass_kg: float = Field(5.0, gt=0, le=1e4, description="gross mass m (3.5 kg curb + 1.5 kg payload)")
     rolling_resistance: float = Field(0.02, ge=0, lt=1, description="rolling resistance coefficient f")

@@ -21,31 +21,31 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
 from offroad_mpc.core.errors import input_error_from_validation
 from offroad_mpc.core.io import load_toml_model
 from offroad_mpc.core.params import RobotParams
+from offroad_mpc.core.settings import Pair, Settings
 from offroad_mpc.core.terrain import Terrain, named_terrain, parse_terrain
 from offroad_mpc.core.terrain_spec import build_source, is_source_spec, parse_source
 
 
-class TerrainSpec(BaseModel):
+class TerrainSpec(Settings):
     """Which road: a named profile, a parametric ditch, a segment list, a CSV file, a route over an
     elevation raster (``dem`` + ``route``), a GPS track (``gpx``) or ISO 8608 roughness
     (``iso8608``); ``name`` also takes the ``--terrain`` strings (``dem:jacksboro``, ...)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     name: str | None = Field(None, description="ditch, ramp-30, ramp-47-13, ditch:DOWN,UP, dem:..., gpx:..., iso8608:...")
     downhill_deg: float | None = Field(None, ge=-89, le=0)
     uphill_deg: float | None = Field(None, ge=0, le=89)
-    segments: list[tuple[float, float]] | None = Field(None, description="(length_m, slope_deg) pairs")
+    segments: list[Pair] | None = Field(None, description="(length_m, slope_deg) pairs")
     csv: str | None = Field(None, description="CSV with a header distance_<unit>,elevation_<unit>")
     distance: Literal["horizontal", "path"] = "horizontal"
     label: str | None = Field(None, description="name of the road in results (default: from its source)")
     dem: str | None = Field(None, description="'jacksboro' (the USGS DEM matplotlib ships) or a GeoTIFF file")
-    route: str | list[tuple[float, float]] | None = Field(
+    route: str | list[Pair] | None = Field(
         None, description="the path over the DEM: a GeoJSON LineString file or [x, y] vertices")
     route_crs: str | None = Field(None, description="CRS of the route vertices (default: the raster's; GeoJSON: WGS84)")
     gpx: str | None = Field(None, description="GPS track with elevations (GPX)")
@@ -111,10 +111,9 @@ class TerrainSpec(BaseModel):
         return parse_terrain(self.name) if self.name else named_terrain("ditch")
 
 
-class SimulationSettings(BaseModel):
+class SimulationSettings(Settings):
     """How long, how finely, and how a run is judged."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     duration_s: float = Field(14.0, gt=0, le=3600, description="simulated time")
     window_s: float | None = Field(None, gt=0, le=3600, description="metrics window (default: duration)")
@@ -149,19 +148,17 @@ class SimulationSettings(BaseModel):
         return self.duration_s if self.window_s is None else self.window_s
 
 
-class PlanningSettings(BaseModel):
+class PlanningSettings(Settings):
     """The position x speed grid of the spatial dynamic program (economic MPC and optimum)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     dx_m: float = Field(0.02, gt=0, le=1, description="position step")
     dv_mps: float = Field(0.02, gt=0, le=1, description="speed step")
 
 
-class Scenario(BaseModel):
+class Scenario(Settings):
     """Everything a run needs apart from the controller."""
 
-    model_config = ConfigDict(extra="forbid")
 
     robot: RobotParams = Field(default_factory=RobotParams)
     terrain: TerrainSpec = Field(default_factory=TerrainSpec)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from offroad_mpc.core.errors import InputError
-from offroad_mpc.core.io import atomic_write_text
+from offroad_mpc.core.io import atomic_write_text, parse_strict_json, read_text
 
 UNITS = {"voltage": "V", "current": "A"}
 
@@ -91,18 +91,15 @@ class Schedule:
     def read(cls, path: str | Path) -> "Schedule":
         """Read a schedule written by :meth:`write` (``.json`` or ``.csv``)."""
         file = Path(path)
-        try:
-            text = file.read_text()
-        except OSError as error:
-            raise InputError(f"schedule {file}: cannot read ({error.strerror or error})") from None
+        text = read_text(file, f"schedule {file}")
         if file.suffix.lower() == ".json":
             try:
-                data = json.loads(text)
+                data = parse_strict_json(text)
                 rows = data["rows"]
                 return cls(np.asarray(rows["distance_m"], float), np.asarray(rows["time_s"], float),
                            np.asarray(rows["command"], float), data["manipulated_variable"],
                            data.get("source_scheme", ""), float(data.get("period_s", 0.02)), data.get("scenario", {}))
-            except (ValueError, KeyError, TypeError) as error:
+            except (ValueError, KeyError, TypeError, AttributeError) as error:
                 raise InputError(f"schedule {file}: not a schedule JSON ({error})") from None
         meta: dict[str, str] = {}
         rows = []

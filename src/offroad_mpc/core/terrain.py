@@ -26,6 +26,7 @@ from typing import Callable, Iterable, Literal, Sequence
 import numpy as np
 
 from offroad_mpc.core.errors import InputError
+from offroad_mpc.core.io import read_text
 
 MAX_ABS_SLOPE_DEG = 89.0
 """Steeper segments are refused: the model (no tipping, no wall driving) is meaningless there."""
@@ -336,11 +337,7 @@ class Terrain:
         where = f"terrain csv {file}"
         if distance not in ("horizontal", "path"):
             raise InputError(f"terrain.distance = {distance!r} is invalid: use 'horizontal' or 'path'")
-        try:
-            raw = file.read_bytes()
-        except OSError as error:
-            raise InputError(f"{where}: cannot read ({error.strerror or error})") from None
-        text = _decode_utf8(raw, where)
+        text = read_text(file, where)
         header_line, header_end, columns, scales = _csv_header(text, where)
         body = text[header_end:]
         table, line_of = _read_numeric_columns(body, columns, where, first_line=header_line + 1)
@@ -447,31 +444,6 @@ def _profile_from_points(
     if edges[-1] > MAX_ROUTE_M:
         raise InputError(f"{what}: the route is {edges[-1]:g} m long; at most {MAX_ROUTE_M:g} m is allowed")
     return Terrain(name=name, edges_m=edges, slopes_rad=slopes)
-
-
-_BYTE_ORDER_MARKS = (
-    (b"\x00\x00\xfe\xff", "UTF-32 (big-endian)"),
-    (b"\xff\xfe\x00\x00", "UTF-32 (little-endian)"),
-    (b"\xfe\xff", "UTF-16 (big-endian)"),
-    (b"\xff\xfe", "UTF-16 (little-endian)"),
-)
-
-
-def _decode_utf8(raw: bytes, where: str) -> str:
-    """UTF-8 text of a file (a UTF-8 byte-order mark is dropped); any other encoding is one InputError."""
-    for mark, encoding in _BYTE_ORDER_MARKS:
-        if raw.startswith(mark):
-            raise InputError(f"{where}: the file is {encoding} text; save it as UTF-8")
-    if raw.startswith(b"\xef\xbb\xbf"):
-        raw = raw[3:]
-    if b"\x00" in raw[:4096]:
-        raise InputError(f"{where}: the file has NUL bytes (UTF-16 or binary?); save it as UTF-8 text")
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as error:
-        raise InputError(
-            f"{where}: not UTF-8 text (byte 0x{raw[error.start]:02x} at offset {error.start}); save it as UTF-8"
-        ) from None
 
 
 _HEADER_CELL = re.compile(r"^(distance|elevation)_([a-z]+)$")

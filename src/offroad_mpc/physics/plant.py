@@ -37,6 +37,21 @@ from offroad_mpc.physics.log_layout import ENERGY_TERMS, LOG_COLUMNS
 
 DEFAULT_STEP_S = SimulationSettings().integration_step_s
 
+def integration_step_s(params: RobotParams, requested_s: float = DEFAULT_STEP_S) -> float:
+    """The integration sub-step for a robot [s]: ``requested_s`` halved until the robot's time
+    constants are resolved.
+
+    The power quadrature needs the current transient resolved: a motor whose electrical time
+    constant L_a/R_a is shorter than the step gets the step halved until it is not (a 0.2 ms
+    motor at 0.25 ms closed its energy ledger to 2.6 % only). Halving keeps every period that is
+    a multiple of ``requested_s`` a multiple of the step.
+    """
+    step = float(requested_s)
+    while step > params.electrical_time_constant_s:
+        step /= 2.0
+    return step
+
+
 class Converter(str, Enum):
     """Which quantity the power converter imposes on the armature."""
 
@@ -83,12 +98,7 @@ class Plant:
             raise InputError(f"nominal_speed_mps = {nominal_speed_mps!r} is invalid (allowed range > 0)")
         self.params = params
         self.terrain = terrain
-        self.step_s = float(step_s)
-        # the power quadrature needs the current transient resolved: a motor whose electrical
-        # time constant L_a/R_a is shorter than the step gets the step halved until it is not
-        # (a 0.2 ms motor at 0.25 ms closed its energy ledger to 2.6 % only)
-        while self.step_s > params.electrical_time_constant_s:
-            self.step_s /= 2.0
+        self.step_s = integration_step_s(params, step_s)
         self.road_indexing: RoadIndexing = road_indexing
         self.nominal_speed_mps = nominal
         self._p = integrator.parameter_vector(params, nominal)

@@ -22,7 +22,7 @@ def render_run_figure(result: RunResult, scenario: Scenario, output: Path) -> Pa
     title = (
         f"{result.scheme} on {result.trajectory.plant.terrain.name} ({scenario.simulation.road_indexing}-indexed): "
         f"{status}, {s.energy_J:.1f} J ({s.energy_drawn_J:.1f} J drawn) in {s.window_s:g} s"
-    )
+    )  # a simulated run always has its window energies; only the optimum's may be None
     return ten_panel_figure(result.signals, title, output / f"{result.scheme}.png", s.crossing_time_s)
 
 

@@ -14,10 +14,11 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from offroad_mpc.core.errors import InputError
-from offroad_mpc.core.io import atomic_write_text, load_toml_model
+from offroad_mpc.core.io import atomic_write_text, load_toml_model, read_text
+from offroad_mpc.core.settings import Settings
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3}
 CURRENT_UNITS = {"A": 1.0, "mA": 1e-3}
@@ -26,10 +27,9 @@ SPEED_UNITS = {"rad/s": 1.0, "rpm": 2 * np.pi / 60}
 DISTANCE_UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
 
 
-class LogMapping(BaseModel):
+class LogMapping(Settings):
     """Which column holds what, in which unit."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     time: str = "time_s"
     voltage: str = "voltage_V"
@@ -68,23 +68,23 @@ class RobotLog:
 
 
 def read_log(path: str | Path, mapping: LogMapping | None = None, gear_ratio: float = 12.5) -> RobotLog:
-    """Read and validate a CSV log.
+    """Read and validate a CSV log (UTF-8, with or without a byte-order mark).
+
+    Lines starting with ``#`` before the header are comments (a synthetic log says so in the
+    first); the header names the columns of the mapping.
 
     Raises
     ------
     InputError
-        Missing file or columns, empty log, non-numeric or non-finite values (with the row),
-        time not increasing, gaps in time.
+        Missing file, another encoding, missing columns, empty log, non-numeric or non-finite
+        values (with the row), time not increasing, gaps in time.
     """
     m = mapping or LogMapping()
     file = Path(path)
-    try:
-        with open(file) as handle:
-            header_line = handle.readline()
-            while header_line.startswith("#"):
-                header_line = handle.readline()
-    except OSError as error:
-        raise InputError(f"log {file}: cannot read ({error.strerror or error})") from None
+    text = read_text(file, f"log {file}")
+    lines = text.splitlines()
+    header_row = next((number for number, line in enumerate(lines) if not line.startswith("#")), len(lines))
+    header_line = lines[header_row] if header_row < len(lines) else ""
     if not header_line.strip():
         raise InputError(f"log {file}: empty file (no header row)")
     header = [h.strip() for h in header_line.strip().split(",")]
@@ -94,9 +94,9 @@ def read_log(path: str | Path, mapping: LogMapping | None = None, gear_ratio: fl
         raise InputError(f"log {file}: missing column(s) {', '.join(missing)}; found {header}")
     columns = [header.index(name) for name in wanted.values()]
     try:
-        data = np.loadtxt(file, delimiter=",", comments="#", skiprows=_header_row(file) + 1, usecols=columns, ndmin=2)
-    except ValueError as error:
-        raise InputError(f"log {file}: non-numeric value ({str(error).splitlines()[0]})") from None
+        data = np.loadtxt(lines[header_row + 1:], delimiter=",", comments="#", usecols=columns, ndmin=2)
+    except (ValueError, IndexError) as error:
+        raise InputError(f"log {file}: non-numeric value or missing column ({str(error).splitlines()[0]})") from None
     if data.shape[0] < 2:
         raise InputError(f"log {file}: needs at least two samples, found {data.shape[0]}")
     bad = ~np.isfinite(data)
@@ -113,17 +113,9 @@ def read_log(path: str | Path, mapping: LogMapping | None = None, gear_ratio: fl
         row = int(np.argmax(steps > m.max_gap_factor * median)) + 2
         raise InputError(f"log {file}: gap of {steps[row - 2]:.3g} s at data row {row} (median step {median:.3g} s)")
     speed = data[:, 3] * SPEED_UNITS[m.speed_unit] * (gear_ratio if m.speed_of == "wheel" else 1.0)
-    synthetic = "synthetic" in open(file).readline().lower()
+    synthetic = bool(lines) and "synthetic" in lines[0].lower()
     return RobotLog(time, data[:, 1] * VOLTAGE_UNITS[m.voltage_unit], data[:, 2] * CURRENT_UNITS[m.current_unit],
                     speed, data[:, 4] * DISTANCE_UNITS[m.distance_unit], synthetic, str(file))
-
-
-def _header_row(file: Path) -> int:
-    with open(file) as handle:
-        for number, line in enumerate(handle):
-            if not line.startswith("#"):
-                return number
-    return 0
 
 
 @dataclass(frozen=True)

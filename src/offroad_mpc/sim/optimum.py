@@ -21,25 +21,25 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from offroad_mpc.control.controllers.plan_tracker import PlanTracker
 from offroad_mpc.control.planning.collocation import CollocationResult, collocate
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing, optimal_crossing
 from offroad_mpc.core.errors import input_error_from_validation
 from offroad_mpc.core.scenario import Scenario
+from offroad_mpc.core.settings import Settings
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.physics.plant import build_plant
 from offroad_mpc.sim.metrics import signals
 from offroad_mpc.sim.simulate import simulate
-from offroad_mpc.sim.summary import OPTIMUM, RunSummary, summarize, summarize_optimum
+from offroad_mpc.sim.summary import OPTIMUM, RunSummary, speed_flags, summarize, summarize_optimum
 
 
-class OptimumSettings(BaseModel):
+class OptimumSettings(Settings):
     """``[schemes.optimum]``: what the optimum minimises, how it may end and how it is certified
     (its grid is the scenario's ``[planning]``)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     objective: Literal["energy", "energy_drawn"] = "energy_drawn"
     terminal_speed_max_mps: float | None = Field(None, ge=0, le=100)
     certify: bool = Field(True, description="collocation of the full model, grid refinement and tracked plans")
@@ -90,7 +90,7 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     road = terrain or scenario.build_terrain()
     planning = scenario.planning
     plan = _dp(scenario, road, settings, planning.dx_m, planning.dv_mps)
-    base = summarize_optimum(plan, scenario.robot.motor_count)
+    base = summarize_optimum(plan, scenario.robot.motor_count, scenario.simulation.speed_limit_mps)
     drawn_only = settings.objective == "energy_drawn"
     key = "energy_drawn_J" if drawn_only else "energy_J"
     if not plan.feasible or not settings.certify or plan.run_up_m > 0:
@@ -102,7 +102,7 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     refinement = {"dp_J": value}
     for label, dx, dv in (("dx_halved_J", planning.dx_m / 2, planning.dv_mps), ("dv_halved_J", planning.dx_m, planning.dv_mps / 2)):
         finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
-        refinement[label] = getattr(finer, key) if finer.feasible else float("nan")
+        refinement[label] = getattr(finer, key) if finer.feasible else None
     convergence = max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J"))
     collocation = collocate(scenario.robot, road, plan, scenario.simulation.window, scenario.simulation.speed_limit_mps,
                             settings.objective, settings.collocation_mesh_factor)
@@ -146,5 +146,6 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     summary = dataclasses.replace(
         base, energy_J=energy, energy_drawn_J=energy_drawn, energy_to_cross_J=energy, energy_drawn_to_cross_J=energy_drawn,
         crossing_time_s=time, window_s=time, peak_power_W=peak, max_speed_mps=vmax, optimum=record,
+        **speed_flags(base.crossed, base.stalled, vmax, scenario.simulation.speed_limit_mps),
     )
     return CertifiedOptimum(plan, summary, refinement, collocation, tracked)

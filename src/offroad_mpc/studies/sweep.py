@@ -15,11 +15,12 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.io import load_toml_model
 from offroad_mpc.core.scenario import Scenario, TerrainSpec
+from offroad_mpc.core.settings import Settings
 from offroad_mpc.core.workers import (
     default_workers,
     limit_blas_threads,
@@ -35,8 +36,7 @@ KNOWN = ("pid_voltage", "pid_voltage_tuned", "p_current", "open_loop_voltage", "
          "economic_mpc", "optimum")
 
 
-class AngleRange(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+class AngleRange(Settings):
     start: float = Field(..., ge=-89, le=89)
     stop: float = Field(..., ge=-89, le=89)
     step: float = Field(1.0, gt=0, le=90)
@@ -47,10 +47,9 @@ class AngleRange(BaseModel):
         return [float(v) for v in np.round(np.linspace(low, low + (count - 1) * self.step, count), 10) if v <= high + 1e-9]
 
 
-class StudySpec(BaseModel):
+class StudySpec(Settings):
     """What to sweep (a ``[study]`` table in TOML)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     downhill: AngleRange = Field(default_factory=lambda: AngleRange(start=-47, stop=0, step=1))
     uphill: AngleRange = Field(default_factory=lambda: AngleRange(start=0, stop=13, step=1))
     schemes: list[str] = Field(default_factory=lambda: ["pid_voltage", "mpc_voltage", "economic_mpc"])

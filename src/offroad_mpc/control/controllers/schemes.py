@@ -11,9 +11,10 @@ from __future__ import annotations
 import json
 from importlib import resources
 from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Callable, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from offroad_mpc.control.controllers.base import Controller
 from offroad_mpc.control.controllers.economic_mpc import EconomicMPC
@@ -24,14 +25,15 @@ from offroad_mpc.control.controllers.schedule_replay import ScheduleReplay
 from offroad_mpc.core.errors import InputError, input_error_from_validation
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.scenario import Scenario
+from offroad_mpc.core.settings import Settings
 from offroad_mpc.core.schedule import Schedule
 from offroad_mpc.physics.plant import Converter
 
 TUNED_PID_RESOURCE = "tuned_pid.json"
 
 
-class _Settings(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+class _Settings(Settings):
+    """The settings of one scheme (a ``[schemes.<name>]`` table)."""
 
 
 class ConstantVoltageSettings(_Settings):
@@ -65,92 +67,6 @@ class SpeedPCurrentSettings(_Settings):
     gain_A_per_rad_s: float = Field(1.0, ge=0, le=1e6)
     reference_wheel_speed_rad_s: float | None = Field(None, gt=0, le=1e3, description="default: rated")
     period_s: float = Field(1e-3, gt=0, le=1)
-
-
-def _validated(model: type[_Settings], scheme: str, values: dict[str, Any]) -> Any:
-    try:
-        return model(**values)
-    except ValidationError as error:
-        raise input_error_from_validation(error, model, prefix=f"schemes.{scheme}") from None
-
-
-def _reference(params: RobotParams, wheel_speed: float | None) -> float:
-    return params.rated_motor_speed_rad_s if wheel_speed is None else wheel_speed * params.gear_ratio
-
-
-def _within(scheme: str, field: str, value: float, limit: float, limit_name: str) -> float:
-    if abs(value) > limit:
-        raise InputError(
-            f"schemes.{scheme}.{field} = {value:g} is invalid: outside the converter limit "
-            f"(allowed range [-{limit:g}, {limit:g}] from robot.{limit_name})"
-        )
-    return value
-
-
-def _open_loop_voltage(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    s = _validated(ConstantVoltageSettings, "open_loop_voltage", values)
-    voltage = _within("open_loop_voltage", "voltage_V", s.voltage_V, scenario.robot.voltage_limit_V, "voltage_limit_V")
-    return ConstantCommand("open_loop_voltage", Converter.VOLTAGE, voltage, scenario.simulation.control_period_s)
-
-
-def _open_loop_current(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    s = _validated(ConstantCurrentSettings, "open_loop_current", values)
-    current = _within("open_loop_current", "current_A", s.current_A, scenario.robot.current_limit_A, "current_limit_A")
-    return ConstantCommand("open_loop_current", Converter.CURRENT, current, scenario.simulation.control_period_s)
-
-
-def _speed_pid(name: str, params: RobotParams, s: SpeedPIDSettings) -> SpeedPID:
-    return SpeedPID(
-        name,
-        Converter.VOLTAGE,
-        s.kp,
-        s.ki,
-        s.kd,
-        _reference(params, s.reference_wheel_speed_rad_s),
-        period_s=s.period_s,
-        output_limit=params.voltage_limit_V,
-        derivative_filter=s.derivative_filter_N,
-        integrator=s.integrator,
-        anti_windup=s.anti_windup,
-    )
-
-
-def _pid_voltage(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    return _speed_pid("pid_voltage", scenario.robot, _validated(SpeedPIDSettings, "pid_voltage", values))
-
-
-def tuned_pid_record() -> dict[str, Any]:
-    """The stored result of ``offroad-mpc tune-pid`` (gains, objective, grid, provenance)."""
-    try:
-        text = resources.files("offroad_mpc.data").joinpath(TUNED_PID_RESOURCE).read_text()
-    except FileNotFoundError:
-        raise InputError(
-            "pid_voltage_tuned: no tuned gains stored; run `offroad-mpc tune-pid` first"
-        ) from None
-    return json.loads(text)
-
-
-def _pid_voltage_tuned(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    record = tuned_pid_record()
-    defaults = {"anti_windup": "clamping", **record["gains"]}
-    settings = _validated(SpeedPIDSettings, "pid_voltage_tuned", {**defaults, **values})
-    return _speed_pid("pid_voltage_tuned", scenario.robot, settings)
-
-
-def _p_current(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    params = scenario.robot
-    s = _validated(SpeedPCurrentSettings, "p_current", values)
-    return SpeedPID(
-        "p_current",
-        Converter.CURRENT,
-        s.gain_A_per_rad_s,
-        0.0,
-        0.0,
-        _reference(params, s.reference_wheel_speed_rad_s),
-        period_s=s.period_s,
-        output_limit=params.current_limit_A,
-        derivative_filter=None,
-    )
 
 
 class _PreviewMPCSettings(_Settings):
@@ -187,8 +103,103 @@ class EconomicMPCSettings(_Settings):
     replan_distance_m: float = Field(0.25, gt=0, le=1e4, description="re-plan when the window's end has moved this far")
 
 
-def _mpc_voltage(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    s = _validated(MPCVoltageSettings, "mpc_voltage", values)
+class ScheduleSettings(_Settings):
+    """Replay of a distance-indexed schedule file (``offroad-mpc schedule`` writes them)."""
+
+    file: str = Field(..., min_length=1, description="relative to the scenario file's directory")
+    encoder_resolution_m: float = Field(5e-4, gt=0, le=0.1)
+
+
+def _validated(model: type[_Settings], scheme: str, values: dict[str, Any]) -> Any:
+    try:
+        return model(**values)
+    except ValidationError as error:
+        raise input_error_from_validation(error, model, prefix=f"schemes.{scheme}") from None
+
+
+def _reference(params: RobotParams, wheel_speed: float | None) -> float:
+    return params.rated_motor_speed_rad_s if wheel_speed is None else wheel_speed * params.gear_ratio
+
+
+def _within(scheme: str, field: str, value: float, limit: float, limit_name: str) -> None:
+    if abs(value) > limit:
+        raise InputError(
+            f"schemes.{scheme}.{field} = {value:g} is invalid: outside the converter limit "
+            f"(allowed range [-{limit:g}, {limit:g}] from robot.{limit_name})"
+        )
+
+
+def tuned_pid_record() -> dict[str, Any]:
+    """The stored result of ``offroad-mpc tune-pid`` (gains, objective, grid, provenance)."""
+    try:
+        text = resources.files("offroad_mpc.data").joinpath(TUNED_PID_RESOURCE).read_text()
+    except FileNotFoundError:
+        raise InputError(
+            "pid_voltage_tuned: no tuned gains stored; run `offroad-mpc tune-pid` first"
+        ) from None
+    return json.loads(text)
+
+
+# ---------------------------------------------------------------- settings of each scheme
+def _constant_voltage(scenario: Scenario, values: dict[str, Any]) -> ConstantVoltageSettings:
+    s = _validated(ConstantVoltageSettings, "open_loop_voltage", values)
+    _within("open_loop_voltage", "voltage_V", s.voltage_V, scenario.robot.voltage_limit_V, "voltage_limit_V")
+    return s
+
+
+def _constant_current(scenario: Scenario, values: dict[str, Any]) -> ConstantCurrentSettings:
+    s = _validated(ConstantCurrentSettings, "open_loop_current", values)
+    _within("open_loop_current", "current_A", s.current_A, scenario.robot.current_limit_A, "current_limit_A")
+    return s
+
+
+def _pid_settings(scenario: Scenario, values: dict[str, Any]) -> SpeedPIDSettings:
+    return _validated(SpeedPIDSettings, "pid_voltage", values)
+
+
+def _tuned_pid_settings(scenario: Scenario, values: dict[str, Any]) -> SpeedPIDSettings:
+    record = tuned_pid_record()
+    defaults = {"anti_windup": "clamping", **record["gains"]}
+    return _validated(SpeedPIDSettings, "pid_voltage_tuned", {**defaults, **values})
+
+
+def _model(model: type[_Settings], name: str) -> Callable[[Scenario, dict[str, Any]], Any]:
+    return lambda scenario, values: _validated(model, name, values)
+
+
+# ---------------------------------------------------------------- controllers from settings
+def _speed_pid(name: str, params: RobotParams, s: SpeedPIDSettings) -> SpeedPID:
+    return SpeedPID(
+        name,
+        Converter.VOLTAGE,
+        s.kp,
+        s.ki,
+        s.kd,
+        _reference(params, s.reference_wheel_speed_rad_s),
+        period_s=s.period_s,
+        output_limit=params.voltage_limit_V,
+        derivative_filter=s.derivative_filter_N,
+        integrator=s.integrator,
+        anti_windup=s.anti_windup,
+    )
+
+
+def _p_current(scenario: Scenario, s: SpeedPCurrentSettings) -> Controller:
+    params = scenario.robot
+    return SpeedPID(
+        "p_current",
+        Converter.CURRENT,
+        s.gain_A_per_rad_s,
+        0.0,
+        0.0,
+        _reference(params, s.reference_wheel_speed_rad_s),
+        period_s=s.period_s,
+        output_limit=params.current_limit_A,
+        derivative_filter=None,
+    )
+
+
+def _mpc_voltage(scenario: Scenario, s: MPCVoltageSettings) -> Controller:
     blocks = None
     if s.blocking_steps > 1:
         whole, rest = divmod(s.horizon_steps, s.blocking_steps)
@@ -198,61 +209,108 @@ def _mpc_voltage(scenario: Scenario, values: dict[str, Any]) -> Controller:
                       control_horizon=blocks, solver=s.qp_solver)
 
 
-def _mpc_current(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    s = _validated(MPCCurrentSettings, "mpc_current", values)
+def _mpc_current(scenario: Scenario, s: MPCCurrentSettings) -> Controller:
     return MPCCurrent(scenario.robot, s.horizon_steps, scenario.simulation.control_period_s,
                       (s.weight_current, s.weight_speed), s.preview, s.preview_iterations, solver=s.qp_solver)
 
 
-def _economic_mpc(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    s = _validated(EconomicMPCSettings, "economic_mpc", values)
+def _economic_mpc(scenario: Scenario, s: EconomicMPCSettings) -> Controller:
     sim = scenario.simulation
     return EconomicMPC(scenario.robot, s.horizon_s, s.objective, sim.speed_limit_mps, period_s=sim.control_period_s,
                        dx_m=scenario.planning.dx_m, dv_mps=scenario.planning.dv_mps,
                        speed_margin_mps=s.speed_margin_mps, window_s=sim.window, replan_distance_m=s.replan_distance_m)
 
 
-class ScheduleSettings(_Settings):
-    """Replay of a distance-indexed schedule file (``offroad-mpc schedule`` writes them)."""
-
-    file: str = Field(..., min_length=1, description="relative to the scenario file's directory")
-    encoder_resolution_m: float = Field(5e-4, gt=0, le=0.1)
-
-
-def _schedule(scenario: Scenario, values: dict[str, Any]) -> Controller:
-    s = _validated(ScheduleSettings, "schedule", values)
+def _schedule_file(scenario: Scenario, s: ScheduleSettings) -> Path:
     file = Path(s.file)
     if not file.is_absolute() and scenario.base_directory:
         file = Path(scenario.base_directory) / file
-    return ScheduleReplay(Schedule.read(file), s.encoder_resolution_m)
+    return file
 
 
-SchemeFactory = Callable[[Scenario, dict[str, Any]], Controller]
+def _schedule(scenario: Scenario, s: ScheduleSettings) -> Controller:
+    return ScheduleReplay(Schedule.read(_schedule_file(scenario, s)), s.encoder_resolution_m)
 
-SCHEMES: dict[str, SchemeFactory] = {
-    "open_loop_voltage": _open_loop_voltage,
-    "open_loop_current": _open_loop_current,
-    "pid_voltage": _pid_voltage,
-    "pid_voltage_tuned": _pid_voltage_tuned,
-    "p_current": _p_current,
-    "mpc_voltage": _mpc_voltage,
-    "mpc_current": _mpc_current,
-    "economic_mpc": _economic_mpc,
+
+def _control_period(scenario: Scenario, s: Any) -> float:
+    return scenario.simulation.control_period_s
+
+
+def _own_period(scenario: Scenario, s: Any) -> float:
+    return s.period_s
+
+
+def _schedule_period(scenario: Scenario, s: ScheduleSettings) -> float:
+    return Schedule.read(_schedule_file(scenario, s)).period_s
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """A named control scheme: its validated settings, the controller they make, its sample time.
+
+    Attributes
+    ----------
+    settings
+        ``settings(scenario, values)``: the ``[schemes.<name>]`` table validated (types, ranges,
+        converter limits), raising :class:`InputError` with one line.
+    build
+        ``build(scenario, settings)``: the controller.
+    period
+        ``period(scenario, settings)``: the controller's sample time [s].
+    """
+
+    settings: Callable[[Scenario, dict[str, Any]], Any]
+    build: Callable[[Scenario, Any], Controller]
+    period: Callable[[Scenario, Any], float]
+
+
+def _constant(name: str, converter: Converter, field: str) -> Callable[[Scenario, Any], Controller]:
+    return lambda scenario, s: ConstantCommand(name, converter, getattr(s, field), scenario.simulation.control_period_s)
+
+
+SCHEMES: dict[str, Scheme] = {
+    "open_loop_voltage": Scheme(_constant_voltage, _constant("open_loop_voltage", Converter.VOLTAGE, "voltage_V"),
+                                _control_period),
+    "open_loop_current": Scheme(_constant_current, _constant("open_loop_current", Converter.CURRENT, "current_A"),
+                                _control_period),
+    "pid_voltage": Scheme(_pid_settings, lambda scenario, s: _speed_pid("pid_voltage", scenario.robot, s), _own_period),
+    "pid_voltage_tuned": Scheme(_tuned_pid_settings, lambda scenario, s: _speed_pid("pid_voltage_tuned", scenario.robot, s),
+                                _own_period),
+    "p_current": Scheme(_model(SpeedPCurrentSettings, "p_current"), _p_current, _own_period),
+    "mpc_voltage": Scheme(_model(MPCVoltageSettings, "mpc_voltage"), _mpc_voltage, _control_period),
+    "mpc_current": Scheme(_model(MPCCurrentSettings, "mpc_current"), _mpc_current, _control_period),
+    "economic_mpc": Scheme(_model(EconomicMPCSettings, "economic_mpc"), _economic_mpc, _control_period),
 }
 """Every scheme `offroad-mpc run` knows, in report order."""
 
 
-OPTIONAL_SCHEMES: dict[str, SchemeFactory] = {
-    "schedule": _schedule,
+OPTIONAL_SCHEMES: dict[str, Scheme] = {
+    "schedule": Scheme(_model(ScheduleSettings, "schedule"), _schedule, _schedule_period),
 }
 """Schemes that need settings (a file) and are run only when asked for."""
+
+
+def _scheme(name: str) -> Scheme:
+    every = {**SCHEMES, **OPTIONAL_SCHEMES}
+    if name not in every:
+        raise InputError(f"scheme = {name!r} is unknown; choose from {', '.join(every)}")
+    return every[name]
+
+
+def scheme_settings(scheme: str, scenario: Scenario, settings: dict[str, Any] | None = None) -> Any:
+    """The validated settings of ``scheme`` (default: the scenario's ``[schemes.<scheme>]`` table)."""
+    values = scenario.schemes.get(scheme, {}) if settings is None else settings
+    if not isinstance(values, dict):
+        raise InputError(f"schemes.{scheme}: expected a table of settings, got {type(values).__name__}")
+    return _scheme(scheme).settings(scenario, dict(values))
+
+
+def controller_period_s(scheme: str, scenario: Scenario, settings: dict[str, Any] | None = None) -> float:
+    """The sample time of ``scheme``'s controller on the scenario [s]."""
+    return _scheme(scheme).period(scenario, scheme_settings(scheme, scenario, settings))
 
 
 def build_controller(scheme: str, scenario: Scenario, settings: dict[str, Any] | None = None) -> Controller:
     """Instantiate a scheme by name for a scenario; ``settings`` (default: the scenario's
     ``[schemes.<scheme>]`` table) override the scheme's defaults."""
-    factories = {**SCHEMES, **OPTIONAL_SCHEMES}
-    if scheme not in factories:
-        raise InputError(f"scheme = {scheme!r} is unknown; choose from {', '.join(factories)}")
-    values = scenario.schemes.get(scheme, {}) if settings is None else settings
-    return factories[scheme](scenario, dict(values))
+    return _scheme(scheme).build(scenario, scheme_settings(scheme, scenario, settings))
