@@ -27,7 +27,7 @@ def summaries(path):
 def test_sweep_is_resumable_and_never_duplicates(tmp_path):
     path = tmp_path / "s.sqlite"
     first = sweep(SMALL, Scenario(), path, workers=1)
-    assert first == {"cases": 24, "already_stored": 0, "computed": 24, "failed": 0}
+    assert first == {"cases": 24, "already_stored": 0, "computed": 24, "failed": 0, "lost": 0}
     again = sweep(SMALL, Scenario(), path, workers=1)
     assert again["computed"] == 0 and again["already_stored"] == 24
     rows = summaries(path)
@@ -79,15 +79,36 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
     assert summaries(local) == summaries(remote)
 
 
-def test_a_failing_case_is_recorded_and_the_sweep_goes_on(tmp_path):
-    scenario = Scenario().with_changes(schemes={"pid_voltage": {"kp": 1.0}, "economic_mpc": {"dx_m": 5.0}})
+def test_a_failing_case_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    import offroad_mpc.studies.sweep as sweep_module
+
+    real = sweep_module.run_scheme
+
+    def run_scheme(scenario, scheme):
+        if scheme == "economic_mpc":
+            raise RuntimeError("planner exploded")
+        return real(scenario, scheme)
+
+    monkeypatch.setattr(sweep_module, "run_scheme", run_scheme)
+    scenario = Scenario().with_changes(schemes={"pid_voltage": {"kp": 1.0}})
     spec = StudySpec(downhill=AngleRange(start=-47, stop=-47), uphill=AngleRange(start=13, stop=13),
                      schemes=["economic_mpc", "pid_voltage"], horizons_s=[4.0])
     counts = sweep(spec, scenario, tmp_path / "f.sqlite", workers=1)
     assert counts["failed"] == 1 and counts["computed"] == 2
     with ResultStore(tmp_path / "f.sqlite") as store:
         failed = [r for r in store.rows() if r["error"]]
-    assert failed[0]["scheme"] == "economic_mpc" and "dx_m" in failed[0]["error"]
+    assert failed[0]["scheme"] == "economic_mpc" and "planner exploded" in failed[0]["error"]
+    # a stored error is the run's result: the next sweep does not run it again
+    assert sweep(spec, scenario, tmp_path / "f.sqlite", workers=1)["computed"] == 0
+
+
+def test_bad_scheme_settings_are_refused_before_any_case(tmp_path):
+    scenario = Scenario().with_changes(schemes={"economic_mpc": {"dx_m": 5.0}})
+    spec = StudySpec(downhill=AngleRange(start=-47, stop=-47), uphill=AngleRange(start=13, stop=13),
+                     schemes=["economic_mpc"], horizons_s=[4.0])
+    with pytest.raises(InputError, match="schemes.economic_mpc.dx_m: unknown field"):
+        sweep(spec, scenario, tmp_path / "f.sqlite", workers=1)
+    assert not (tmp_path / "f.sqlite").exists()
 
 
 def test_fit_recovers_a_synthetic_quintic():

@@ -9,11 +9,9 @@ import numpy as np
 
 from offroad_mpc.core.io import atomic_write_text
 from offroad_mpc.report.figures import SCHEME_COLOURS, plt, surface_figure
-from offroad_mpc.studies.fit import fits_from_rows
+from offroad_mpc.studies.fit import case_label, fits_from_rows
 
-
-def _label(row: dict[str, Any]) -> str:
-    return row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
+_label = case_label
 
 
 def failure_map(rows: list[dict[str, Any]], label: str) -> str:
@@ -21,7 +19,8 @@ def failure_map(rows: list[dict[str, Any]], label: str) -> str:
     members = [r for r in rows if _label(r) == label]
     downs = sorted({r["downhill_deg"] for r in members})
     ups = sorted({r["uphill_deg"] for r in members})
-    cell = {(r["downhill_deg"], r["uphill_deg"]): ("E" if r["error"] else "." if r["summary"]["crossed"] else "X") for r in members}
+    cell = {(r["downhill_deg"], r["uphill_deg"]): ("E" if r["error"] or not r["summary"] else "." if r["summary"]["crossed"] else "X")
+            for r in members}
     lines = ["down \\ up " + " ".join(f"{u:>5g}" for u in ups)]
     for d in downs:
         lines.append(f"{d:>9g} " + " ".join(f"{cell.get((d, u), ' '):>5}" for u in ups))
@@ -62,11 +61,17 @@ def horizon_curve(rows: list[dict[str, Any]], metric: str, path: Path) -> Path |
     return path
 
 
-def write_report(rows: list[dict[str, Any]], output: Path, metric: str = "energy_J") -> Path:
+def write_report(rows: list[dict[str, Any]], output: Path, metric: str = "energy_J",
+                 study: dict[str, Any] | None = None) -> Path:
+    """Write ``study_report.md`` and its figures into ``output``; ``study``: the store's study record."""
     output.mkdir(parents=True, exist_ok=True)
     fits, failures = fits_from_rows(rows, metric)
     labels = sorted({_label(r) for r in rows})
     lines = ["# Study report", "", f"{len(rows)} stored runs; metric `{metric}`.", ""]
+    if study is not None:
+        lines += [f"One study (fingerprint `{str(study.get('fingerprint', ''))[:12]}`): every run shares its robot, "
+                  "simulation, planning and scheme settings; only the ditch angles, schemes, horizons and the robot "
+                  "variations named in each group differ.", ""]
     curve = horizon_curve(rows, metric, output / "study_horizon.png")
     if curve:
         lines += ["![energy against horizon](study_horizon.png)", ""]

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-from concurrent.futures import as_completed
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -20,7 +19,7 @@ from offroad_mpc.control.planning.spatial_dp import OptimalCrossing
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.terrain import Terrain
-from offroad_mpc.core.workers import single_blas_thread, worker_pool
+from offroad_mpc.core.workers import WorkerLost, resilient_map
 from offroad_mpc.physics.plant import build_plant, integration_step_s
 from offroad_mpc.sim.metrics import signals
 from offroad_mpc.sim.optimum import certified_optimum, settings_of
@@ -155,22 +154,21 @@ def run_schemes_parallel(
     """Run schemes in worker processes (results in the order asked for); ``workers=1`` runs inline.
 
     ``after(result, scenario)`` runs in the process that made the result, before it is returned.
+    A scheme whose worker process dies is run again (:func:`offroad_mpc.core.workers.resilient_map`).
+
+    Raises
+    ------
+    WorkerLost
+        A scheme's worker died every time it ran.
     """
     data = scenario.to_data()
-    if workers <= 1 or len(schemes) <= 1:
-        results = []
-        with single_blas_thread():
-            for name in schemes:
-                results.append(_run_packed((data, name, after)))
-                if done:
-                    done()
-        return results
+    count = 1 if len(schemes) <= 1 else workers
     order = sorted(schemes, key=lambda n: (n not in SLOW_FIRST, SLOW_FIRST.index(n) if n in SLOW_FIRST else 0))
     finished: dict[str, RunResult] = {}
-    with worker_pool(workers) as pool:
-        futures = {pool.submit(_run_packed, (data, name, after)): name for name in order}
-        for future in as_completed(futures):
-            finished[futures[future]] = future.result()
-            if done:
-                done()
+    for index, result in resilient_map(_run_packed, [(data, name, after) for name in order], count):
+        if isinstance(result, WorkerLost):
+            raise WorkerLost(f"scheme {order[index]}: {result}")
+        finished[order[index]] = result
+        if done:
+            done()
     return [finished[name] for name in schemes]

@@ -10,6 +10,7 @@ with v = n - m residual degrees of freedom, RMSE = sqrt(SSE / v).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from math import comb
 from typing import Any
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from offroad_mpc.core.errors import InputError
+from offroad_mpc.sim.summary import RunSummary
 
 DEGREE = 5
 TERMS = [(i, k - i) for k in range(DEGREE + 1) for i in range(k, -1, -1)]
@@ -103,15 +105,39 @@ def table_5_1(fits: dict[str, SurfaceFit]) -> tuple[str, str]:
     return "\n".join(markdown) + "\n", "\n".join(csv) + "\n"
 
 
+METRICS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(RunSummary) if str(f.type).replace(" ", "") in ("float", "float|None")
+)
+"""The summary's numbers a surface can be fitted to (``energy_J``, ``energy_drawn_J``, ...)."""
+
+
+def check_metric(metric: str) -> str:
+    """``metric`` if it is one of :data:`METRICS`, else one :class:`InputError` listing them."""
+    if metric not in METRICS:
+        raise InputError(f"--metric {metric!r} is unknown; choose from {', '.join(METRICS)}")
+    return metric
+
+
+def case_label(row: dict[str, Any]) -> str:
+    """The group of a stored run: its scheme, its horizon (if swept) and its robot variation (if any),
+    e.g. ``mpc_voltage 12 s`` or ``pid_voltage (mass_kg=6)``."""
+    label = row["scheme"] if row.get("horizon_s") is None else f"{row['scheme']} {row['horizon_s']:g} s"
+    changes = (row.get("config") or {}).get("robot_changes") or {}
+    if changes:
+        label += " (" + ", ".join(f"{key}={value:g}" for key, value in sorted(changes.items())) + ")"
+    return label
+
+
 def fits_from_rows(rows: list[dict[str, Any]], metric: str = "energy_J") -> tuple[dict[str, SurfaceFit], dict[str, Any]]:
-    """Fit every (scheme, horizon) group of stored runs on its successful crossings."""
+    """Fit every group of stored runs (:func:`case_label`) on its successful crossings."""
+    check_metric(metric)
     groups: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
-        label = row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
-        groups.setdefault(label, []).append(row)
+        groups.setdefault(case_label(row), []).append(row)
     fits, failures, unfitted = {}, {}, {}
     for label, members in groups.items():
-        ok = [r for r in members if r["summary"] and r["summary"].get("crossed") and r["summary"].get(metric) is not None]
+        ok = [r for r in members if r["summary"] and r["summary"].get("crossed")
+              and isinstance(r["summary"].get(metric), (int, float)) and not isinstance(r["summary"].get(metric), bool)]
         failures[label] = [(r["downhill_deg"], r["uphill_deg"]) for r in members if r not in ok]
         if len(ok) <= len(TERMS):
             unfitted[label] = f"{len(ok)} successful crossings: not enough for 21 coefficients"

@@ -8,9 +8,9 @@ default; a Dask distributed scheduler gives the same rows.
 
 from __future__ import annotations
 
+import contextlib
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -19,17 +19,18 @@ from pydantic import Field, model_validator
 
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.io import load_toml_model
+from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.scenario import Scenario, TerrainSpec
 from offroad_mpc.core.settings import Settings
 from offroad_mpc.core.workers import (
+    WorkerLost,
     default_workers,
     limit_blas_threads,
-    single_blas_thread,
-    worker_pool,
+    resilient_map,
 )
-from offroad_mpc.sim.runner import run_optimum, run_scheme
+from offroad_mpc.sim.runner import check_scenario, run_optimum, run_scheme
 from offroad_mpc.studies.horizon import settings_for_horizon
-from offroad_mpc.studies.store import ResultStore, config_hash
+from offroad_mpc.studies.store import WORKER_LOST, ResultStore, config_hash
 
 HORIZON_SCHEMES = ("mpc_voltage", "economic_mpc")
 KNOWN = ("pid_voltage", "pid_voltage_tuned", "p_current", "open_loop_voltage", "mpc_voltage", "mpc_current",
@@ -37,14 +38,23 @@ KNOWN = ("pid_voltage", "pid_voltage_tuned", "p_current", "open_loop_voltage", "
 
 
 class AngleRange(Settings):
+    """Angles from ``start`` to ``stop`` in steps of ``step`` degrees, in the order given (``0:-47``
+    runs from 0 down to -47); ``stop`` is included when the steps reach it."""
+
     start: float = Field(..., ge=-89, le=89)
     stop: float = Field(..., ge=-89, le=89)
     step: float = Field(1.0, gt=0, le=90)
 
+    @model_validator(mode="after")
+    def _reachable(self) -> "AngleRange":
+        if abs(self.stop - self.start) / self.step > 10_000:
+            raise ValueError(f"{self.start:g}:{self.stop:g}:{self.step:g} has more than 10000 angles")
+        return self
+
     def values(self) -> list[float]:
-        low, high = sorted((self.start, self.stop))
-        count = int(round((high - low) / self.step)) + 1
-        return [float(v) for v in np.round(np.linspace(low, low + (count - 1) * self.step, count), 10) if v <= high + 1e-9]
+        direction = 1.0 if self.stop >= self.start else -1.0
+        count = int(np.floor(abs(self.stop - self.start) / self.step + 1e-9)) + 1
+        return [float(v) for v in np.round(self.start + direction * self.step * np.arange(count), 10)]
 
 
 class StudySpec(Settings):
@@ -61,23 +71,35 @@ class StudySpec(Settings):
     )
     blocking_steps: int = Field(1, ge=1, le=100, description="MPC-V moves blocked in groups of this many beyond 8 s "
                                 "(1, the default: every move free, m = p, as the thesis)")
-    robot: dict[str, list[float]] = Field(default_factory=dict, description="robot parameter variations, e.g. mass_kg = [5, 6]")
+    robot: dict[str, list[int | float]] = Field(default_factory=dict,
+                                                description="robot parameter variations, e.g. mass_kg = [5, 6]")
 
     @model_validator(mode="after")
     def _check(self) -> "StudySpec":
+        if not self.schemes:
+            raise ValueError(f"no scheme to run; choose from {', '.join(KNOWN)}")
         for name in self.schemes:
             if name not in KNOWN:
                 raise ValueError(f"scheme {name!r} is unknown; choose from {', '.join(KNOWN)}")
-        if self.downhill.start > 0 or self.downhill.stop > 0:
+        if len(set(self.schemes)) != len(self.schemes):
+            raise ValueError("a scheme is named twice")
+        if max(self.downhill.start, self.downhill.stop) > 0:
             raise ValueError("downhill angles must be <= 0")
-        if self.uphill.start < 0 or self.uphill.stop < 0:
+        if min(self.uphill.start, self.uphill.stop) < 0:
             raise ValueError("uphill angles must be >= 0")
         for name in self.horizon_schemes:
             if name not in HORIZON_SCHEMES:
                 raise ValueError(f"horizon_schemes: {name!r} has no prediction horizon; choose from {', '.join(HORIZON_SCHEMES)}")
+        if any(name in self.schemes for name in self.horizon_schemes) and not self.horizons_s:
+            raise ValueError("horizons_s is empty; give at least one horizon")
         for h in self.horizons_s:
             if not 0 < h <= 60:
                 raise ValueError(f"horizon {h} s is out of the allowed range (0, 60]")
+        for name, values in self.robot.items():
+            if name not in RobotParams.model_fields:
+                raise ValueError(f"robot.{name} is unknown; known: {', '.join(RobotParams.model_fields)}")
+            if not values:
+                raise ValueError(f"robot.{name}: give at least one value")
         return self
 
     @classmethod
@@ -85,22 +107,43 @@ class StudySpec(Settings):
         return load_toml_model(cls, path, "study", section="study")
 
 
+def study_fingerprint(spec: StudySpec, scenario: Scenario) -> tuple[str, dict[str, Any]]:
+    """The fingerprint of the study a store holds and what it is made of: the scenario every case
+    varies (robot, simulation, planning, scheme settings) and the move blocking. The grid, the
+    schemes and the horizons are not part of it: a study can be extended into its store."""
+    data = scenario.to_data()
+    for key in ("base_directory", "terrain"):
+        data.pop(key, None)
+    description = {"scenario": data, "blocking_steps": spec.blocking_steps}
+    return config_hash(description), description
+
+
 def cases(spec: StudySpec, scenario: Scenario) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
-    """``(hash, case, scenario data)`` for every run of the study, in a stable order."""
-    variations: list[dict[str, float]] = [{}]
+    """``(hash, case, scenario data)`` for every run of the study, in a stable order.
+
+    Every (robot variation, scheme, horizon) is checked as a run would check it
+    (:func:`offroad_mpc.sim.runner.check_scenario`) before any case is made.
+
+    Raises
+    ------
+    InputError
+        A robot variation or a scheme's settings at some horizon is invalid.
+    """
+    variations: list[dict[str, Any]] = [{}]
     for name, values in spec.robot.items():
-        variations = [{**v, name: float(value)} for v in variations for value in values]
+        variations = [{**v, name: value} for v in variations for value in values]
     out = []
     for change in variations:
         robot = scenario.robot.replace(**change) if change else scenario.robot
         for scheme in spec.schemes:
             horizons = spec.horizons_s if scheme in spec.horizon_schemes else [None]
             for horizon in horizons:
+                settings = dict(scenario.schemes.get(scheme, {}))
+                if horizon is not None:
+                    settings = settings_for_horizon(scheme, horizon, settings, spec.blocking_steps)
+                check_scenario(scenario.with_changes(robot=robot, schemes={**scenario.schemes, scheme: settings}), [scheme])
                 for down in spec.downhill.values():
                     for up in spec.uphill.values():
-                        settings = dict(scenario.schemes.get(scheme, {}))
-                        if horizon is not None:
-                            settings = settings_for_horizon(scheme, horizon, settings, spec.blocking_steps)
                         data = scenario.to_data()
                         data.pop("base_directory")
                         data["robot"] = robot.model_dump()
@@ -129,46 +172,85 @@ def run_case(arguments: tuple[str, dict[str, Any], dict[str, Any]]) -> tuple[str
         return key, case, None, message + "\n" + traceback.format_exc(limit=3), time.perf_counter() - started
 
 
-def _local(jobs, workers: int) -> Iterator[tuple]:
-    if workers <= 1:
-        with single_blas_thread():
-            for job in jobs:
-                yield run_case(job)
-        return
-    pending = set()
-    queue = iter(jobs)
-    with worker_pool(workers) as pool:
-        for job in queue:
-            pending.add(pool.submit(run_case, job))
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield future.result()
-                job = next(queue, None)
-                if job is not None:
-                    pending.add(pool.submit(run_case, job))
+def _local(jobs: list, workers: int) -> Iterator[tuple]:
+    """Run cases in local worker processes; a case whose worker died every attempt comes back
+    as a lost run (``error_kind`` worker_lost: the next sweep runs it again)."""
+    for index, result in resilient_map(run_case, jobs, workers):
+        if isinstance(result, WorkerLost):
+            key, case, _ = jobs[index]
+            yield key, case, None, f"WorkerLost: {result}", 0.0, WORKER_LOST
+        else:
+            yield (*result, None)
 
 
-def _dask_case(job: dict) -> tuple:
+def _dask_case(job: tuple) -> tuple:
     limit_blas_threads()  # a Dask worker process: one BLAS thread, as the local workers
     return run_case(job)
 
 
-def _dask(jobs, address: str) -> Iterator[tuple]:
+class SweepAborted(RuntimeError):
+    """The sweep stopped before its end (no worker left); what finished is in the store."""
+
+
+NO_WORKER_TIMEOUT_S = 60.0
+"""A Dask cluster without a worker for this long ends the sweep (resumable)."""
+
+CONNECT_TIMEOUT_S = 10.0
+"""How long to try to reach a Dask scheduler."""
+
+
+def connect(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Any:
+    """A Dask client of the scheduler at ``address``; an unreachable one is one :class:`InputError`."""
     try:
-        from dask.distributed import Client, as_completed
+        from dask.distributed import Client
     except ImportError:
         raise InputError("--scheduler needs dask[distributed] (pip install -e .[dask])") from None
-    client = address if not isinstance(address, str) else Client(address)
     try:
-        futures = client.map(_dask_case, jobs, pure=False)
-        for future in as_completed(futures):
-            yield future.result()
+        return Client(address, timeout=f"{timeout_s:g}s")
+    except (OSError, TimeoutError, ValueError) as error:
+        detail = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise InputError(f"--scheduler {address}: cannot reach the Dask scheduler within {timeout_s:g} s "
+                         f"({detail[:160]})") from None
+
+
+def _dask(jobs: list, scheduler: Any, no_worker_timeout_s: float = NO_WORKER_TIMEOUT_S) -> Iterator[tuple]:
+    """Run cases on a Dask cluster (a client). A case whose workers kept dying
+    (``KilledWorker``) comes back as a lost run; no worker at all for ``no_worker_timeout_s``
+    raises :class:`SweepAborted` (cases in flight are cancelled, the store stays resumable)."""
+    from dask.distributed import wait as dask_wait
+
+    client = scheduler
+    futures: dict = {}
+    try:
+        futures = {client.submit(_dask_case, job, pure=False): job for job in jobs}
+        alone_since: float | None = None
+        pending = set(futures)
+        while pending:
+            try:
+                done, pending = dask_wait(list(pending), timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # nothing finished within the second
+                done = set()
+            for future in done:
+                key, case, _ = futures[future]
+                try:
+                    result = future.result()
+                except Exception as error:  # KilledWorker and the like: the worker, not the case, failed
+                    yield key, case, None, f"{type(error).__name__}: {str(error)[:300]}", 0.0, WORKER_LOST
+                else:
+                    yield (*result, None)
+            if not pending:
+                break
+            workers = len(client.scheduler_info().get("workers", {}))
+            if workers:
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > no_worker_timeout_s:
+                raise SweepAborted(f"no Dask worker for {no_worker_timeout_s:g} s; {len(pending)} cases not run. "
+                                   "The store keeps every finished run: run the same sweep again to resume")
     finally:
-        if isinstance(address, str):
-            client.close()
+        with contextlib.suppress(Exception):
+            client.cancel(list(futures))
 
 
 def sweep(
@@ -178,21 +260,48 @@ def sweep(
     workers: int | None = None,
     scheduler: Any = None,
     progress: Callable[[int, int], None] | None = None,
+    no_worker_timeout_s: float = NO_WORKER_TIMEOUT_S,
 ) -> dict[str, int]:
-    """Run the missing cases of the study into the store; return counts."""
+    """Run the missing cases of the study into the store; return counts.
+
+    Raises
+    ------
+    InputError
+        The store is damaged, of another schema, holds another study, or another sweep writes
+        to it; the scheduler cannot be reached.
+    SweepAborted
+        No Dask worker was left for ``no_worker_timeout_s``.
+    """
     all_cases = cases(spec, scenario)
-    with ResultStore(store_path) as store:
+    fingerprint, description = study_fingerprint(spec, scenario)
+    client = connect(scheduler) if isinstance(scheduler, str) else scheduler
+    try:
+        return _sweep_into(all_cases, fingerprint, description, store_path, workers, client, progress,
+                           no_worker_timeout_s)
+    finally:
+        if isinstance(scheduler, str):
+            with contextlib.suppress(Exception):
+                client.close()
+
+
+def _sweep_into(all_cases: list, fingerprint: str, description: dict[str, Any], store_path: str | Path,
+                workers: int | None, client: Any, progress: Callable[[int, int], None] | None,
+                no_worker_timeout_s: float) -> dict[str, int]:
+    with ResultStore(store_path, create=True, lock=True) as store:
+        store.claim_study(fingerprint, description)
         done = store.done()
         missing = [job for job in all_cases if job[0] not in done]
         total = len(missing)
         if progress:
             progress(0, total)
         workers = workers or default_workers()
-        results = _dask(missing, scheduler) if scheduler is not None else _local(missing, workers)
-        failed = 0
-        for number, (key, case, summary, error, elapsed) in enumerate(results, start=1):
-            store.add(key, case, summary, error, elapsed)
-            failed += error is not None
+        results = _dask(missing, client, no_worker_timeout_s) if client is not None else _local(missing, workers)
+        failed = lost = 0
+        for number, (key, case, summary, error, elapsed, kind) in enumerate(results, start=1):
+            store.add(key, case, summary, error, elapsed, kind)
+            failed += error is not None and kind is None
+            lost += kind == WORKER_LOST
             if progress:
                 progress(number, total)
-    return {"cases": len(all_cases), "already_stored": len(all_cases) - total, "computed": total, "failed": failed}
+    return {"cases": len(all_cases), "already_stored": len(all_cases) - total, "computed": total - lost,
+            "failed": failed, "lost": lost}
