@@ -73,7 +73,7 @@ def test_bad_scenarios_exit_2_with_one_line(tmp_path, toml, needle):
 @pytest.mark.parametrize(
     "arguments, needle",
     [
-        (("--scheme", "fuzzy"), "unknown"),
+        (("--scheme", "fuzzy"), "is not one of"),
         (("--terrain", "nowhere.csv"), "cannot read"),
         (("--duration", "-3"), "duration_s"),
         (("--config", "missing.toml"), "cannot read"),
@@ -147,7 +147,7 @@ def test_schedule_export_and_replay_through_the_cli(tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())["runs"][0]
     assert summary["scheme"] == "schedule" and summary["crossed"]
     bad = cli("schedule", "--from", "nothing", "--output", str(tmp_path), "-q")
-    assert bad.returncode == 2 and "unknown" in bad.stderr
+    assert bad.returncode == 2 and "is not one of" in bad.stderr
 
 
 def test_rig_preset_sets_duty_cycle_and_stretch(tmp_path):
@@ -159,7 +159,7 @@ def test_rig_preset_sets_duty_cycle_and_stretch(tmp_path):
     assert summary["runs"][0]["controller"]["command_V"] == pytest.approx(4.32)
     assert summary["scenario"]["rig"] == {"name": "rig-47-13", "duty_cycle": 0.6, "reverse": True}
     bad = cli("run", "--rig", "moon", "-q", "--no-figures", "--output", str(tmp_path))
-    assert bad.returncode == 2 and "unknown" in bad.stderr
+    assert bad.returncode == 2 and "is not one of" in bad.stderr
 
 
 @pytest.mark.parametrize("arguments", [("run", "extra"), ("run", "--bogus"), ("nonsense",)])

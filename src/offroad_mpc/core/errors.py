@@ -92,6 +92,9 @@ def input_error_from_validation(
     if isinstance(value, bool) and first.get("type") in ("float_type", "int_type"):
         message += " (true and false are not numbers)"
     message = message.removeprefix("Value error, ")
+    if isinstance(value, dict) and first.get("type") == "value_error":
+        # a check of the table as a whole: the message names the fields, the table is not repeated
+        return InputError(f"{prefix or 'settings'}: {message}" if not loc else f"{field}: {message}")
     text = f"{field} = {value!r} is invalid: {message}"
     if allowed is not None:
         text += f" (allowed range {allowed})"

@@ -26,7 +26,7 @@ from pydantic import Field, ValidationError, model_validator
 from offroad_mpc.core.errors import input_error_from_validation
 from offroad_mpc.core.io import load_toml_model
 from offroad_mpc.core.params import RobotParams
-from offroad_mpc.core.settings import Pair, Settings
+from offroad_mpc.core.settings import Pair, Settings, whole_multiple
 from offroad_mpc.core.terrain import Terrain, named_terrain, parse_terrain
 from offroad_mpc.core.terrain_spec import build_source, is_source_spec, parse_source
 
@@ -141,6 +141,12 @@ class SimulationSettings(Settings):
     def _window_inside(self) -> "SimulationSettings":
         if self.window_s is not None and self.window_s > self.duration_s:
             raise ValueError(f"window_s = {self.window_s} exceeds duration_s = {self.duration_s}")
+        if not whole_multiple(self.control_period_s, self.integration_step_s):
+            raise ValueError(f"control_period_s = {self.control_period_s:g} is not a whole number of integration steps "
+                             f"(integration_step_s = {self.integration_step_s:g})")
+        if not whole_multiple(self.duration_s, self.control_period_s):
+            raise ValueError(f"duration_s = {self.duration_s:g} is not a whole number of control periods "
+                             f"(control_period_s = {self.control_period_s:g})")
         return self
 
     @property

@@ -23,6 +23,16 @@ class Settings(BaseModel):
     model_config = STRICT
 
 
+WHOLE_TOLERANCE = 1e-9
+"""Relative tolerance of "a whole number of" (periods in a duration, steps in a period)."""
+
+
+def whole_multiple(length: float, unit: float) -> bool:
+    """``length`` is a whole number (at least one) of ``unit`` (to :data:`WHOLE_TOLERANCE`)."""
+    count = round(length / unit)
+    return count >= 1 and abs(count * unit - length) <= WHOLE_TOLERANCE * max(length, unit)
+
+
 def _list_as_tuple(value: Any) -> Any:
     return tuple(value) if isinstance(value, list) else value
 
@@ -31,4 +41,4 @@ Pair = Annotated[tuple[float, float], BeforeValidator(_list_as_tuple)]
 """Two real numbers, from a TOML or JSON list or a tuple (each element strictly a number)."""
 
 
-__all__ = ["Pair", "STRICT", "Settings"]
+__all__ = ["Pair", "STRICT", "Settings", "WHOLE_TOLERANCE", "whole_multiple"]

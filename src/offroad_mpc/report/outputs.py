@@ -88,11 +88,47 @@ SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
     ("final_position_m", "x end [m]"),
     ("stalled", "stalled"),
 )
+"""The full summary table (``offroad-mpc run --wide``): record key and column label."""
+
+COMPACT_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("scheme", "scheme"),
+    ("crossed", "crossed"),
+    ("crossing_time_s", "t cross [s]"),
+    ("energy_J", "energy [J]"),
+    ("energy_drawn_J", "drawn [J]"),
+    ("energy_drawn_to_cross_J", "to cross [J]"),
+    ("energy_drawn_to_cross_over_optimum", "/ opt"),
+    ("max_speed_mps", "v max [m/s]"),
+)
+"""The default table of ``offroad-mpc run``, 77 characters wide: ``to cross`` is the energy drawn to
+cross, ``/ opt`` that over the optimum's; why a run did not cross is printed under the table."""
 
 
-def summary_rows(runs: Sequence[dict[str, Any]]) -> list[list[str]]:
+def summary_rows(runs: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]] = SUMMARY_COLUMNS) -> list[list[str]]:
     """The summary table (Table 2-2's columns and more) as strings."""
-    return [[_fmt(run.get(key)) for key, _ in SUMMARY_COLUMNS] for run in runs]
+    return [[_fmt(run.get(key)) for key, _ in columns] for run in runs]
+
+
+def run_notes(runs: Sequence[dict[str, Any]], speed_limit_mps: float) -> list[str]:
+    """One line per run that did not cross or raised a flag: its reason and its flags."""
+    notes = []
+    for run in runs:
+        flags = []
+        if run.get("crossed") and run.get("stalled"):
+            flags.append(f"stood still for {run['longest_stall_s']:.2f} s on the way")
+        if run.get("speed_limit_broken"):
+            flags.append(f"above the {speed_limit_mps:g} m/s speed limit ({run['max_speed_mps']:.2f} m/s)")
+        if run.get("plans_infeasible"):
+            steps = (run.get("controller") or {}).get("infeasible_steps")
+            flags.append(f"no admissible plan in {steps} steps" if steps else "no admissible plan in some steps")
+        if run.get("deadline_relaxed"):
+            flags.append("deadline dropped in some steps")
+        if run.get("slip_warning"):
+            flags.append(f"the wheels would slip for {run['slip_time_s']:.2f} s")
+        parts = ([run["reason"]] if run.get("reason") else []) + flags
+        if parts:
+            notes.append(f"{run['scheme']}: " + "; ".join(parts))
+    return notes
 
 
 def write_optimum(optimum: OptimalCrossing, path: Path) -> Path:

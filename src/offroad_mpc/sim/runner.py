@@ -18,6 +18,7 @@ from offroad_mpc.control.controllers.schemes import (
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.scenario import Scenario
+from offroad_mpc.core.settings import whole_multiple
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.core.workers import WorkerLost, resilient_map
 from offroad_mpc.physics.plant import build_plant, integration_step_s
@@ -29,21 +30,12 @@ from offroad_mpc.sim.summary import OPTIMUM, RunSummary, summarize
 KNOWN_SCHEMES: tuple[str, ...] = (*SCHEMES, OPTIMUM, *OPTIONAL_SCHEMES)
 """Every name ``--scheme`` and ``[schemes.<name>]`` take."""
 
-_WHOLE = 1e-9
-"""Relative tolerance of "a whole number of" (periods in a duration, steps in a period)."""
-
-
-def _whole_multiple(length_s: float, unit_s: float) -> bool:
-    count = round(length_s / unit_s)
-    return count >= 1 and abs(count * unit_s - length_s) <= _WHOLE * max(length_s, unit_s)
-
-
 def check_scenario(scenario: Scenario, schemes: Sequence[str] = ()) -> None:
     """Check the scenario's settings together, before any run, as the runs would.
 
     Every ``[schemes.<name>]`` table must name a known scheme and validate (types, ranges,
-    converter limits), whether or not that scheme runs now; each scheme of ``schemes`` must have a
-    sample time that is a whole number of integration steps and fits a whole number of times into
+    converter limits), whether or not that scheme runs now; each scheme of ``schemes`` and each
+    scheme with a table must have a sample time that is a whole number of integration steps and fits a whole number of times into
     the simulated duration.
 
     Raises
@@ -60,7 +52,7 @@ def check_scenario(scenario: Scenario, schemes: Sequence[str] = ()) -> None:
             scheme_settings(name, scenario)
     sim = scenario.simulation
     step = integration_step_s(scenario.robot, sim.integration_step_s)
-    for name in schemes:
+    for name in dict.fromkeys([*schemes, *scenario.schemes]):
         if name not in KNOWN_SCHEMES:
             raise InputError(f"scheme = {name!r} is unknown; choose from {', '.join(KNOWN_SCHEMES)}")
         if name == OPTIMUM:
@@ -68,10 +60,10 @@ def check_scenario(scenario: Scenario, schemes: Sequence[str] = ()) -> None:
             continue
         period = controller_period_s(name, scenario)
         field = "simulation.control_period_s" if period == sim.control_period_s else f"schemes.{name}.period_s"
-        if not _whole_multiple(period, step):
+        if not whole_multiple(period, step):
             raise InputError(f"{field} = {period:g} is invalid: not a whole number of integration steps "
                              f"({step:g} s for this robot)")
-        if not _whole_multiple(sim.duration_s, period):
+        if not whole_multiple(sim.duration_s, period):
             raise InputError(f"simulation.duration_s = {sim.duration_s:g} is invalid: not a whole number of {name} "
                              f"periods ({period:g} s, {field})")
 

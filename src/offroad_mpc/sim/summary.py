@@ -9,7 +9,8 @@ cross is a result like any other: ``crossed`` false, the ``_to_cross`` quantitie
 Flags and the numbers they summarise (a property test holds them together):
 
 * ``crossed``: the finish was reached within the window (time-indexed road: the profile ran past
-  without a stall); then ``crossing_time_s`` and the ``_to_cross`` energies are set, else ``None``
+  within the window, as the thesis's model has every run cross on schedule; a robot that stood
+  still on the way is ``stalled`` as well); then ``crossing_time_s`` and the ``_to_cross`` energies are set, else ``None``
   and ``reason`` says why.
 * ``stalled``: ``longest_stall_s`` (speed below ``stall_speed_fraction`` of rated, before the
   crossing) exceeds ``stall_duration_s``.
@@ -188,7 +189,7 @@ def summarize(trajectory: Trajectory, settings: SimulationSettings | None = None
     stall_threshold = settings.stall_speed_fraction * p.rated_speed_mps
     if plant.time_indexed:
         # Time-indexed reproduction mode: the road is a function of time, so "crossing" means the
-        # profile has run past (at finish / nominal speed) without the robot stalling on the way.
+        # profile has run past (at finish / nominal speed); a stall on the way is its own flag.
         road_end = finish / plant.nominal_speed_mps
         cross_index = int(np.searchsorted(t, road_end - 1e-12)) if road_end <= t[-1] + 1e-12 else None
         cross_time = road_end if cross_index is not None else None
@@ -198,7 +199,7 @@ def summarize(trajectory: Trajectory, settings: SimulationSettings | None = None
     stall_until = cross_index if reached and cross_index is not None else window_end + 1
     stall_span, stall_start = _longest_run(np.abs(speed[:stall_until]) < stall_threshold, t[:stall_until])
     stalled = stall_span > settings.stall_duration_s
-    crossed = reached and not (plant.time_indexed and stalled)
+    crossed = reached
     max_speed = float(np.max(np.abs(speed[window])))
     reason = None
     if not crossed:

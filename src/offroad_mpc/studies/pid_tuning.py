@@ -20,14 +20,15 @@ achieved". Here that is a grid search with a stated objective:
 from __future__ import annotations
 
 import itertools
-import json
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from offroad_mpc.control.controllers.schemes import build_controller
+from offroad_mpc.core.io import atomic_write_text, strict_json
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.workers import default_workers, parallel_map
 from offroad_mpc.physics.plant import build_plant
@@ -166,6 +167,4 @@ def search_gains(
 
 
 def write_record(result: SearchResult, scenario: Scenario, path: str | os.PathLike[str]) -> None:
-    with open(path, "w") as handle:
-        json.dump(result.to_record(scenario), handle, indent=2)
-        handle.write("\n")
+    atomic_write_text(Path(path), strict_json(result.to_record(scenario)) + "\n")

@@ -7,7 +7,7 @@ same robot, so the two can be compared: crossed or not, energy drawn to cross.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 from offroad_mpc.control.controllers.schedule_replay import ScheduleReplay
 from offroad_mpc.core.scenario import Scenario
@@ -34,9 +34,15 @@ def default_variations(scenario: Scenario) -> list[tuple[str, dict[str, float]]]
 
 
 def robustness(scenario: Scenario, schedule: Schedule, encoder_resolution_m: float,
-               variations: list[tuple[str, dict[str, float]]] | None = None) -> list[dict[str, Any]]:
+               variations: list[tuple[str, dict[str, float]]] | None = None,
+               progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Replay ``schedule`` on each robot variation (and run its source scheme there); one row each.
+
+    ``progress(done, total)`` is called after each variation.
+    """
     rows = []
-    for label, change in variations or default_variations(scenario):
+    chosen = variations or default_variations(scenario)
+    for label, change in chosen:
         varied = scenario.with_changes(robot=scenario.robot.replace(**change))
         replay = summarize(simulate(build_plant(varied), ScheduleReplay(schedule, encoder_resolution_m),
                                     varied.simulation.duration_s), varied.simulation)
@@ -52,6 +58,8 @@ def robustness(scenario: Scenario, schedule: Schedule, encoder_resolution_m: flo
             "closed_loop_practicable": None if closed is None else closed.practicable,
             "closed_loop_drawn_to_cross_J": None if closed is None else closed.energy_drawn_to_cross_J,
         })
+        if progress:
+            progress(len(rows), len(chosen))
     return rows
 
 

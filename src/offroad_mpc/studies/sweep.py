@@ -77,16 +77,16 @@ class StudySpec(Settings):
     @model_validator(mode="after")
     def _check(self) -> "StudySpec":
         if not self.schemes:
-            raise ValueError(f"no scheme to run; choose from {', '.join(KNOWN)}")
+            raise ValueError(f"schemes is empty: no scheme to run; choose from {', '.join(KNOWN)}")
         for name in self.schemes:
             if name not in KNOWN:
-                raise ValueError(f"scheme {name!r} is unknown; choose from {', '.join(KNOWN)}")
+                raise ValueError(f"schemes: {name!r} is unknown; choose from {', '.join(KNOWN)}")
         if len(set(self.schemes)) != len(self.schemes):
-            raise ValueError("a scheme is named twice")
+            raise ValueError("schemes: a scheme is named twice")
         if max(self.downhill.start, self.downhill.stop) > 0:
-            raise ValueError("downhill angles must be <= 0")
+            raise ValueError("downhill: angles must be <= 0")
         if min(self.uphill.start, self.uphill.stop) < 0:
-            raise ValueError("uphill angles must be >= 0")
+            raise ValueError("uphill: angles must be >= 0")
         for name in self.horizon_schemes:
             if name not in HORIZON_SCHEMES:
                 raise ValueError(f"horizon_schemes: {name!r} has no prediction horizon; choose from {', '.join(HORIZON_SCHEMES)}")
@@ -94,10 +94,10 @@ class StudySpec(Settings):
             raise ValueError("horizons_s is empty; give at least one horizon")
         for h in self.horizons_s:
             if not 0 < h <= 60:
-                raise ValueError(f"horizon {h} s is out of the allowed range (0, 60]")
+                raise ValueError(f"horizons_s: {h:g} s is out of the allowed range (0, 60]")
         for name, values in self.robot.items():
             if name not in RobotParams.model_fields:
-                raise ValueError(f"robot.{name} is unknown; known: {', '.join(RobotParams.model_fields)}")
+                raise ValueError(f"robot.{name}: unknown robot parameter; known: {', '.join(RobotParams.model_fields)}")
             if not values:
                 raise ValueError(f"robot.{name}: give at least one value")
         return self
@@ -195,7 +195,7 @@ class SweepAborted(RuntimeError):
 NO_WORKER_TIMEOUT_S = 60.0
 """A Dask cluster without a worker for this long ends the sweep (resumable)."""
 
-CONNECT_TIMEOUT_S = 10.0
+CONNECT_TIMEOUT_S = 5.0
 """How long to try to reach a Dask scheduler."""
 
 
@@ -274,34 +274,36 @@ def sweep(
     """
     all_cases = cases(spec, scenario)
     fingerprint, description = study_fingerprint(spec, scenario)
-    client = connect(scheduler) if isinstance(scheduler, str) else scheduler
-    try:
-        return _sweep_into(all_cases, fingerprint, description, store_path, workers, client, progress,
-                           no_worker_timeout_s)
-    finally:
-        if isinstance(scheduler, str):
-            with contextlib.suppress(Exception):
-                client.close()
-
-
-def _sweep_into(all_cases: list, fingerprint: str, description: dict[str, Any], store_path: str | Path,
-                workers: int | None, client: Any, progress: Callable[[int, int], None] | None,
-                no_worker_timeout_s: float) -> dict[str, int]:
+    new_store = not Path(store_path).exists()
     with ResultStore(store_path, create=True, lock=True) as store:
+        store.rows()  # every stored row must read back (a damaged store is refused before any work)
         store.claim_study(fingerprint, description)
         done = store.done()
         missing = [job for job in all_cases if job[0] not in done]
         total = len(missing)
-        if progress:
-            progress(0, total)
-        workers = workers or default_workers()
-        results = _dask(missing, client, no_worker_timeout_s) if client is not None else _local(missing, workers)
-        failed = lost = 0
-        for number, (key, case, summary, error, elapsed, kind) in enumerate(results, start=1):
-            store.add(key, case, summary, error, elapsed, kind)
-            failed += error is not None and kind is None
-            lost += kind == WORKER_LOST
+        try:
+            client = connect(scheduler) if isinstance(scheduler, str) and missing else scheduler
+        except InputError:
+            if new_store:  # refused before any work: leave nothing behind
+                store.close()
+                for suffix in ("", "-wal", "-shm"):
+                    Path(f"{store_path}{suffix}").unlink(missing_ok=True)
+            raise
+        try:
             if progress:
-                progress(number, total)
+                progress(0, total)
+            workers = workers or default_workers()
+            results = _dask(missing, client, no_worker_timeout_s) if client is not None else _local(missing, workers)
+            failed = lost = 0
+            for number, (key, case, summary, error, elapsed, kind) in enumerate(results, start=1):
+                store.add(key, case, summary, error, elapsed, kind)
+                failed += error is not None and kind is None
+                lost += kind == WORKER_LOST
+                if progress:
+                    progress(number, total)
+        finally:
+            if isinstance(scheduler, str) and client is not None:
+                with contextlib.suppress(Exception):
+                    client.close()
     return {"cases": len(all_cases), "already_stored": len(all_cases) - total, "computed": total - lost,
             "failed": failed, "lost": lost}
