@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sys
 import time
 from enum import Enum
@@ -632,6 +633,10 @@ def _fail(message: str, status: int) -> None:
     sys.exit(status)
 
 
+def _terminated(number: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 TRACEBACK_VARIABLE = "OFFROAD_MPC_TRACEBACK"
 """Set to 1 to see the traceback of an internal error instead of its one-line report."""
 
@@ -644,6 +649,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     line and status 1; Ctrl-C is status 130. An internal error (a bug) is one line and status 1,
     with its traceback when the environment variable ``OFFROAD_MPC_TRACEBACK`` is 1.
     """
+    # a terminated command cleans up as an interrupted one does (staging removed, workers stopped)
+    signal.signal(signal.SIGTERM, _terminated)
     try:
         status = app(args=list(argv) if argv is not None else None, prog_name="offroad-mpc", standalone_mode=False)
     except InputError as error:
@@ -658,7 +665,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     except (WorkerLost, SweepAborted) as error:
         _fail(str(error), 1)
     except (KeyboardInterrupt, typer.Abort):
-        console.print(Text("interrupted"))
+        console.print(Text("interrupted; finished results are kept (a sweep resumes from its store)"))
         sys.exit(130)
     except typer.Exit as error:
         sys.exit(error.exit_code)

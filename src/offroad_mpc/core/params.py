@@ -1,4 +1,4 @@
-"""Robot and motor parameters (thesis Table 2-1 plus the assumed values of the design brief).
+"""Robot and motor parameters (thesis Table 2-1 plus the assumed values stated in docs/model.md).
 
 All quantities are SI; the unit is part of every field name. Values are validated on
 construction: a bad value raises :class:`offroad_mpc.core.errors.InputError` naming the field, the
@@ -22,7 +22,7 @@ class RobotParams(Settings):
 
     Defaults are the thesis's Table 2-1 (Dr Robot X80 with Canon FP-38 motors), with the
     damping ``b`` (not given in the thesis) assumed 1e-6 N m s/rad, and the regularisation bands
-    of the design brief for the sign functions of rolling resistance and brush drop.
+    of docs/model.md for the sign functions of rolling resistance and brush drop.
     """
 
     model_config = ConfigDict(**STRICT, frozen=True)
@@ -61,8 +61,8 @@ class RobotParams(Settings):
         gt=0,
         le=1,
         description=(
-            "speed band over which rolling resistance and gearbox efficiency change sign; the brief "
-            "suggests 0.01 m/s, but inside the band the regularisation lets a stalled robot creep at "
+            "speed band over which rolling resistance and gearbox efficiency change sign; 0.01 m/s "
+            "would be a common choice, but inside the band the regularisation lets a stalled robot creep at "
             "up to the band speed, which would hide stalls (threshold 1 % of rated = 4.7 mm/s)"
         ),
     )

@@ -12,7 +12,7 @@ approximation is the same law with a parameter, never a second copy:
 All functions are numba-compiled scalar functions in SI units, callable from Python and from
 other compiled code; :func:`shaft_load_torques` is the array form of the load law.
 
-Laws (thesis numbers; the brief's corrections noted)::
+Laws (thesis numbers; corrections to the thesis noted, see docs/model.md)::
 
     s(v)   = clip(v / band, -1, 1)                          regularised sign (band 0: sign, s(0) = +1)
     F_roll = f W cos(alpha) s(v)                            rolling resistance, opposing motion

@@ -1,6 +1,6 @@
 """The plant: two identical PM DC motors with gearboxes driving the robot along a terrain profile.
 
-Per motor (design brief section 2, thesis 2-1, 2-2, 2-6 with the vehicle inertia folded in)::
+Per motor (thesis 2-1, 2-2, 2-6 with the vehicle inertia folded in; docs/model.md)::
 
     L_a dI/dt   = V_a - V_brush - R_a I - K_a w,        V_brush = 0.02 |V_a| s_I(I)
     J_eff dw/dt = K_a I - b w - T_mech

@@ -1,4 +1,4 @@
-"""Signals of a run and its energy ledger (design brief section 6), from the physics laws."""
+"""Signals of a run and its energy ledger (docs/model.md), from the physics laws."""
 
 from __future__ import annotations
 
