@@ -154,7 +154,7 @@ def test_too_few_points_for_a_quintic():
     "toml, needle",
     [
         ("[study]\nschemes = ['fuzzy']\n", "unknown"),
-        ("[study]\ndownhill = {start = 5, stop = 10}\n", "downhill angles must be <= 0"),
+        ("[study]\ndownhill = {start = 5, stop = 10}\n", "downhill: angles must be <= 0"),
         ("[study]\nhorizons_s = [0]\n", "horizon"),
         ("[study]\nhorizon_schemes = ['pid_voltage']\n", "horizon_schemes: 'pid_voltage' has no prediction horizon"),
         ("[study]\nuphill = {start = 0, stop = 13, step = -1}\n", "study.uphill.step"),

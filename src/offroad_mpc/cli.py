@@ -330,15 +330,16 @@ def horizon(
     with progress_bar(console, "horizon study", "runs", quiet) as progress:
         task = progress.add_task("h", total=None)
         rows = horizon_study(scenario, values, workers=workers, progress=reporter(progress, task))
-    output.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(output / "horizon.json", strict_json({"terrain": road.to_dict(), "rows": rows}) + "\n")
-    lines = ["| scheme | horizon [s] | crossed | drawn [J] | drawn to cross [J] | x end [m] |", "|---|---|---|---|---|---|"]
-    for r in rows:
-        cross = "-" if r["energy_drawn_to_cross_J"] is None else f"{r['energy_drawn_to_cross_J']:.2f}"
-        lines.append(f"| {r['scheme']} | {r['horizon_s']:g} | {'yes' if r['crossed'] else 'no'} | {r['energy_drawn_J']:.2f} "
-                     f"| {cross} | {r['final_position_m']:.2f} |")
-    atomic_write_text(output / "horizon.md", "\n".join(lines) + "\n")
-    horizon_figure(rows, road.name, output / "horizon.png")
+    with OutputUnit(output, "horizon") as unit:
+        atomic_write_text(unit.staging / "horizon.json", strict_json({"terrain": road.to_dict(), "rows": rows}) + "\n")
+        lines = ["| scheme | horizon [s] | crossed | drawn [J] | drawn to cross [J] | x end [m] |", "|---|---|---|---|---|---|"]
+        for r in rows:
+            cross = "-" if r["energy_drawn_to_cross_J"] is None else f"{r['energy_drawn_to_cross_J']:.2f}"
+            lines.append(f"| {r['scheme']} | {r['horizon_s']:g} | {'yes' if r['crossed'] else 'no'} | {r['energy_drawn_J']:.2f} "
+                         f"| {cross} | {r['final_position_m']:.2f} |")
+        atomic_write_text(unit.staging / "horizon.md", "\n".join(lines) + "\n")
+        horizon_figure(rows, road.name, unit.staging / "horizon.png")
+        unit.commit()
     if not quiet:
         stdout.print(Text("\n".join(lines)))
         stdout.print(Text(f"written to {output}/horizon.json, horizon.md, horizon.png"))
@@ -361,9 +362,10 @@ def slope_grid_command(
         rows = slope_grid(scenario, np.linspace(-47, 0, points), np.linspace(0, 13, points), workers=workers,
                           progress=reporter(progress, task))
     summary = check(rows)
-    output.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(output / "slope_grid.json", strict_json({"rows": rows, "checks": summary}) + "\n")
-    atomic_write_text(output / "slope_grid.md", slope_grid_markdown(rows) + "\n")
+    with OutputUnit(output, "slope_grid") as unit:
+        atomic_write_text(unit.staging / "slope_grid.json", strict_json({"rows": rows, "checks": summary}) + "\n")
+        atomic_write_text(unit.staging / "slope_grid.md", slope_grid_markdown(rows) + "\n")
+        unit.commit()
     if not quiet:
         stdout.print(Text(slope_grid_markdown(rows)))
         stdout.print(Text(strict_json(summary)))
@@ -389,20 +391,23 @@ def schedule(
     result = run_scheme(scenario, source)
     made = schedule_from_trajectory(result.trajectory, float(result.trajectory.controller_settings["period_s"]),
                                     scenario.to_dict())
-    output.mkdir(parents=True, exist_ok=True)
-    csv_path, json_path = made.write(output, f"schedule_{source}")
-    if not quiet:
-        stdout.print(Text(f"schedule of {source}: {len(made.distance_m)} rows over {made.distance_m[-1]:.3f} m, "
-                          f"command in {made.unit}; written to {csv_path} and {json_path}"), soft_wrap=True)
+    rows = None
     if robustness_check:
         with progress_bar(console, "robustness", "robots", quiet) as progress:
             task = progress.add_task("r", total=None)
             rows = robustness(scenario, made, encoder_resolution, progress=reporter(progress, task))
-        atomic_write_text(output / f"schedule_{source}_robustness.json", strict_json(rows) + "\n")
-        table = robustness_markdown(rows, source)
-        atomic_write_text(output / f"schedule_{source}_robustness.md", table + "\n")
-        if not quiet:
-            stdout.print(Text(table))
+    stem = f"schedule_{source}"
+    with OutputUnit(output, stem) as unit:
+        made.write(unit.staging, stem)
+        if rows is not None:
+            atomic_write_text(unit.path(f"{stem}_robustness.json"), strict_json(rows) + "\n")
+            atomic_write_text(unit.path(f"{stem}_robustness.md"), robustness_markdown(rows, source) + "\n")
+        unit.commit()
+    if not quiet:
+        stdout.print(Text(f"schedule of {source}: {len(made.distance_m)} rows over {made.distance_m[-1]:.3f} m, "
+                          f"command in {made.unit}; written to {output / stem}.csv and .json"), soft_wrap=True)
+        if rows is not None:
+            stdout.print(Text(robustness_markdown(rows, source)))
 
 
 @app.command("synthesize-log")
@@ -444,11 +449,12 @@ def identify(
     read = [read_log(path, columns, scenario.robot.gear_ratio) for path in logs]
     road = scenario.build_terrain()
     result = run_identification(read, scenario.robot, road)
-    output.mkdir(parents=True, exist_ok=True)
-    robot = result.robot(scenario.robot)
-    atomic_write_text(output / "identified.toml", scenario_toml(robot, road, ", ".join(str(p) for p in logs)))
-    record = {**result.to_dict(), "logs": [str(p) for p in logs], "synthetic": [log.synthetic for log in read]}
-    atomic_write_text(output / "identification.json", strict_json(record) + "\n")
+    with OutputUnit(output, "identify") as unit:
+        robot = result.robot(scenario.robot)
+        atomic_write_text(unit.staging / "identified.toml", scenario_toml(robot, road, ", ".join(str(p) for p in logs)))
+        record = {**result.to_dict(), "logs": [str(p) for p in logs], "synthetic": [log.synthetic for log in read]}
+        atomic_write_text(unit.staging / "identification.json", strict_json(record) + "\n")
+        unit.commit()
     if not quiet:
         table = Table(title=Text("identified parameters (95 % statistical interval; systematic = filter-window sensitivity)"))
         for column in ("parameter", "estimate", "95 % interval", "systematic"):
@@ -478,10 +484,11 @@ def compare_command(
     scenario = _scenario(config, terrain, None)
     log = read_log(log_file, LogMapping.load(mapping), scenario.robot.gear_ratio)
     result = compare(log, scenario)
-    output.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(output / "comparison.json", strict_json({**result.to_dict(), "log": str(log_file)}) + "\n")
-    title = f"{log_file.name}{' (SYNTHETIC)' if log.synthetic else ''} against the simulation of the same voltage"
-    comparison_figure(result, output / "comparison_log.png", title)
+    with OutputUnit(output, "compare") as unit:
+        atomic_write_text(unit.staging / "comparison.json", strict_json({**result.to_dict(), "log": str(log_file)}) + "\n")
+        title = f"{log_file.name}{' (SYNTHETIC)' if log.synthetic else ''} against the simulation of the same voltage"
+        comparison_figure(result, unit.staging / "comparison_log.png", title)
+        unit.commit()
     if not quiet:
         stdout.print(Text("RMSE: " + ", ".join(f"{k} {v:.4g}" for k, v in result.rmse.items())), soft_wrap=True)
         stdout.print(Text("energy [J], both motors: " + ", ".join(f"{k} {v:.2f}" for k, v in result.energy.items())),
@@ -581,16 +588,17 @@ def fit(
     fits, failures = fits_from_rows(rows, metric)
     if not fits:
         raise InputError(f"fit: no (scheme, horizon) group in {store} has more than 21 successful crossings to fit")
-    output.mkdir(parents=True, exist_ok=True)
-    markdown, csv = table_5_1(fits)
-    atomic_write_text(output / "table_5_1.md", markdown)
-    atomic_write_text(output / "table_5_1.csv", csv)
-    trends = {name: horizon_trends(fits, name) for name in ("mpc_voltage", "economic_mpc")}
-    atomic_write_text(output / "fits.json", strict_json({"metric": metric, "fits": {k: v.to_dict() for k, v in fits.items()},
-                                                         "failures": failures, "horizon_trends": trends}) + "\n")
-    for label, surface in fits.items():
-        members = [r for r in rows if case_label(r) == label]
-        surface_figure(surface, members, label, metric, output / f"surface_{label.replace(' ', '_')}.png")
+    with OutputUnit(output, "fit") as unit:
+        markdown, csv = table_5_1(fits)
+        atomic_write_text(unit.staging / "table_5_1.md", markdown)
+        atomic_write_text(unit.staging / "table_5_1.csv", csv)
+        trends = {name: horizon_trends(fits, name) for name in ("mpc_voltage", "economic_mpc")}
+        atomic_write_text(unit.staging / "fits.json", strict_json({"metric": metric, "fits": {k: v.to_dict() for k, v in fits.items()},
+                                                             "failures": failures, "horizon_trends": trends}) + "\n")
+        for label, surface in fits.items():
+            members = [r for r in rows if case_label(r) == label]
+            surface_figure(surface, members, label, metric, unit.staging / f"surface_{label.replace(' ', '_')}.png")
+        unit.commit()
     if not quiet:
         stdout.print(Text(markdown))
         stdout.print(Text(f"written to {output}/table_5_1.md, table_5_1.csv, fits.json and surface_*.png"))
@@ -605,8 +613,10 @@ def report(
     """A Markdown report of a study: where each controller crosses, energy against horizon, surfaces."""
     check_output_directory(output)
     rows, study = _stored_rows(store)
-    path = write_report(rows, output, _value(metric), study)
-    stdout.print(Text(f"report written to {path}"))
+    with OutputUnit(output, "report") as unit:
+        path = write_report(rows, unit.staging, _value(metric), study)
+        unit.commit()
+    stdout.print(Text(f"report written to {output / path.name}"))
 
 
 @app.command()
