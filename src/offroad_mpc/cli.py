@@ -49,7 +49,9 @@ from offroad_mpc.report.analysis import analysis, as_json_ready, format_text
 from offroad_mpc.report.console import progress_bar, reporter, summary_table
 from offroad_mpc.report.figures import comparison_figure, horizon_figure, surface_figure
 from offroad_mpc.report.outputs import run_notes, write_optimum, write_summary, write_time_series
-from offroad_mpc.report.render import FigureWriter, render_run_figures
+from offroad_mpc.report.render import FigureWriter, render_run_figures, route_map_of
+from offroad_mpc.report.run_report import write_run_report
+from offroad_mpc.report.study_html import write_study_html
 from offroad_mpc.report.study_report import write_report
 from offroad_mpc.robot.compare import compare
 from offroad_mpc.robot.identify import identify as run_identification
@@ -200,6 +202,7 @@ def run(
     rig: Annotated[Optional[Rig], typer.Option(  # type: ignore[valid-type]
         help="an experiment of the thesis (its ramp, duty cycle 0.6); not with --terrain")] = None,
     figures: Annotated[bool, typer.Option(help="write the PNG figures")] = True,
+    report: Annotated[bool, typer.Option(help="write report.html, the interactive report (open it in a browser)")] = True,
     wide: Annotated[bool, typer.Option("--wide", help="the full summary table (about 190 columns)")] = False,
     workers: Annotated[int, typer.Option(min=1, max=64, help="processes to run schemes in parallel")] = 2,
     quiet: QUIET = False,
@@ -238,8 +241,11 @@ def run(
             scenario_record["rig"] = {"name": _value(rig), **{k: v for k, v in RIGS[_value(rig)].items() if k != "segments"}}
         records = [s.to_record() for s in summaries]
         write_summary(scenario_record, records, unit.path("summary.json"))
+        route = route_map_of(scenario, road) if report or figures else None
+        if report:
+            write_run_report(unit.path("report.html"), unit.path("summary.json"), results, road, optimum, route)
         if figures:
-            render_run_figures(results, road, scenario, unit.staging, optimum, per_run=False)
+            render_run_figures(results, road, scenario, unit.staging, optimum, per_run=False, route=route)
         unit.commit({"schemes": names})
     if not quiet:
         title = f"{road.describe()} - {scenario.simulation.road_indexing}-indexed road, window {scenario.simulation.window:g} s"
@@ -607,16 +613,18 @@ def fit(
 @app.command()
 def report(
     store: Annotated[Path, typer.Option(help="SQLite results store written by sweep")] = Path("results/sweep.sqlite"),
-    output: Annotated[Path, typer.Option(help="directory for study_report.md and its figures")] = Path("results"),
+    output: Annotated[Path, typer.Option(help="directory for study_report.md, study_report.html and the figures")] = Path("results"),
     metric: Annotated[Metric, typer.Option(help="summary metric")] = "energy_J",  # type: ignore[valid-type]
 ) -> None:
-    """A Markdown report of a study: where each controller crosses, energy against horizon, surfaces."""
+    """A Markdown and an interactive HTML report of a study: where each controller crosses, energy
+    against horizon, surfaces, Table 5-1."""
     check_output_directory(output)
     rows, study = _stored_rows(store)
     with OutputUnit(output, "report") as unit:
         path = write_report(rows, unit.staging, _value(metric), study)
+        page = write_study_html(rows, unit.path("study_report.html"), _value(metric))
         unit.commit()
-    stdout.print(Text(f"report written to {output / path.name}"))
+    stdout.print(Text(f"report written to {output / path.name} and {output / page.name}"))
 
 
 @app.command()
