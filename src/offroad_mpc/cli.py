@@ -668,7 +668,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     with its traceback when the environment variable ``OFFROAD_MPC_TRACEBACK`` is 1.
     """
     # a terminated command cleans up as an interrupted one does (staging removed, workers stopped)
-    signal.signal(signal.SIGTERM, _terminated)
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        _main(argv)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None) -> None:
     try:
         status = app(args=list(argv) if argv is not None else None, prog_name="offroad-mpc", standalone_mode=False)
     except InputError as error:

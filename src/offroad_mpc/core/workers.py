@@ -66,8 +66,10 @@ def die_with_parent(parent_pid: int) -> None:
 
 def _initialise_worker(parent_pid: int) -> None:
     die_with_parent(parent_pid)
-    # the parent handles Ctrl-C (it terminates its workers); a worker ignores it
+    # the parent handles Ctrl-C (it terminates its workers); a worker ignores it, and is ended by
+    # SIGTERM whatever handler it inherited
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     limit_blas_threads()
 
 
@@ -124,15 +126,22 @@ def resilient_map(
     running: dict[Any, int] = {}
     try:
         while waiting or suspects or running:
+            broken = False
             while len(running) < workers:
                 suspect_running = any(losses[i] for i in running.values())
                 if suspects and not suspect_running:
-                    index = suspects.popleft()
+                    queue = suspects
                 elif waiting:
-                    index = waiting.popleft()
+                    queue = waiting
                 else:
                     break
-                running[pool.submit(function, jobs[index])] = index
+                index = queue.popleft()
+                try:
+                    running[pool.submit(function, jobs[index])] = index
+                except BrokenProcessPool:  # a worker died since the last wait
+                    queue.appendleft(index)
+                    broken = True
+                    break
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             lost: list[int] = []
             for future in finished:
@@ -143,9 +152,17 @@ def resilient_map(
                     lost.append(index)
                     continue
                 yield index, result
-            if lost:
-                lost.extend(running.values())  # the pool is broken: everything in it is lost
-                running.clear()
+            if lost or broken:
+                # the pool is broken: every job still in it has finished or failed, or soon will
+                rest, _ = wait(running)
+                for future in rest:
+                    index = running.pop(future)
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        lost.append(index)
+                        continue
+                    yield index, result
                 terminate(pool)
                 pool = worker_pool(workers)
                 for index in lost:
