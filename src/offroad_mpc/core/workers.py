@@ -102,6 +102,19 @@ def default_workers() -> int:
     return max(1, min(2, os.cpu_count() or 1))
 
 
+def _collect(finished: set, running: dict[Any, int], lost: list[int]) -> Iterator[tuple[int, Any]]:
+    """``(index, result)`` of each finished future (removed from ``running``); the index of each
+    whose worker died goes to ``lost``."""
+    for future in finished:
+        index = running.pop(future)
+        try:
+            result = future.result()
+        except BrokenProcessPool:
+            lost.append(index)
+            continue
+        yield index, result
+
+
 def resilient_map(
     function: Callable[[Any], Any],
     jobs: Sequence[Any],
@@ -144,25 +157,10 @@ def resilient_map(
                     break
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             lost: list[int] = []
-            for future in finished:
-                index = running.pop(future)
-                try:
-                    result = future.result()
-                except BrokenProcessPool:
-                    lost.append(index)
-                    continue
-                yield index, result
+            yield from _collect(finished, running, lost)
             if lost or broken:
                 # the pool is broken: every job still in it has finished or failed, or soon will
-                rest, _ = wait(running)
-                for future in rest:
-                    index = running.pop(future)
-                    try:
-                        result = future.result()
-                    except BrokenProcessPool:
-                        lost.append(index)
-                        continue
-                    yield index, result
+                yield from _collect(wait(running)[0], running, lost)
                 terminate(pool)
                 pool = worker_pool(workers)
                 for index in lost:
