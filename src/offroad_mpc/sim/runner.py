@@ -3,22 +3,69 @@
 
 from __future__ import annotations
 
-from concurrent.futures import as_completed
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from offroad_mpc.control.controllers.schemes import SCHEMES, build_controller
+from offroad_mpc.control.controllers.schemes import (
+    OPTIONAL_SCHEMES,
+    SCHEMES,
+    build_controller,
+    controller_period_s,
+    scheme_settings,
+)
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing
+from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.scenario import Scenario
+from offroad_mpc.core.settings import whole_multiple
 from offroad_mpc.core.terrain import Terrain
-from offroad_mpc.core.workers import single_blas_thread, worker_pool
-from offroad_mpc.physics.plant import build_plant
+from offroad_mpc.core.workers import WorkerLost, resilient_map
+from offroad_mpc.physics.plant import build_plant, integration_step_s
 from offroad_mpc.sim.metrics import signals
-from offroad_mpc.sim.optimum import certified_optimum
+from offroad_mpc.sim.optimum import certified_optimum, settings_of
 from offroad_mpc.sim.simulate import Trajectory, simulate
-from offroad_mpc.sim.summary import RunSummary, summarize
+from offroad_mpc.sim.summary import OPTIMUM, RunSummary, summarize
+
+KNOWN_SCHEMES: tuple[str, ...] = (*SCHEMES, OPTIMUM, *OPTIONAL_SCHEMES)
+"""Every name ``--scheme`` and ``[schemes.<name>]`` take."""
+
+def check_scenario(scenario: Scenario, schemes: Sequence[str] = ()) -> None:
+    """Check the scenario's settings together, before any run, as the runs would.
+
+    Every ``[schemes.<name>]`` table must name a known scheme and validate (types, ranges,
+    converter limits), whether or not that scheme runs now; each scheme of ``schemes`` and each
+    scheme with a table must have a sample time that is a whole number of integration steps and fits a whole number of times into
+    the simulated duration.
+
+    Raises
+    ------
+    InputError
+        One line naming the field, the value and what is allowed.
+    """
+    for name in scenario.schemes:
+        if name not in KNOWN_SCHEMES:
+            raise InputError(f"schemes.{name}: unknown scheme table; known: {', '.join(KNOWN_SCHEMES)}")
+        if name == OPTIMUM:
+            settings_of(scenario)
+        else:
+            scheme_settings(name, scenario)
+    sim = scenario.simulation
+    step = integration_step_s(scenario.robot, sim.integration_step_s)
+    for name in dict.fromkeys([*schemes, *scenario.schemes]):
+        if name not in KNOWN_SCHEMES:
+            raise InputError(f"scheme = {name!r} is unknown; choose from {', '.join(KNOWN_SCHEMES)}")
+        if name == OPTIMUM:
+            settings_of(scenario)
+            continue
+        period = controller_period_s(name, scenario)
+        field = "simulation.control_period_s" if period == sim.control_period_s else f"schemes.{name}.period_s"
+        if not whole_multiple(period, step):
+            raise InputError(f"{field} = {period:g} is invalid: not a whole number of integration steps "
+                             f"({step:g} s for this robot)")
+        if not whole_multiple(sim.duration_s, period):
+            raise InputError(f"simulation.duration_s = {sim.duration_s:g} is invalid: not a whole number of {name} "
+                             f"periods ({period:g} s, {field})")
 
 
 @dataclass
@@ -99,22 +146,21 @@ def run_schemes_parallel(
     """Run schemes in worker processes (results in the order asked for); ``workers=1`` runs inline.
 
     ``after(result, scenario)`` runs in the process that made the result, before it is returned.
+    A scheme whose worker process dies is run again (:func:`offroad_mpc.core.workers.resilient_map`).
+
+    Raises
+    ------
+    WorkerLost
+        A scheme's worker died every time it ran.
     """
     data = scenario.to_data()
-    if workers <= 1 or len(schemes) <= 1:
-        results = []
-        with single_blas_thread():
-            for name in schemes:
-                results.append(_run_packed((data, name, after)))
-                if done:
-                    done()
-        return results
+    count = 1 if len(schemes) <= 1 else workers
     order = sorted(schemes, key=lambda n: (n not in SLOW_FIRST, SLOW_FIRST.index(n) if n in SLOW_FIRST else 0))
     finished: dict[str, RunResult] = {}
-    with worker_pool(workers) as pool:
-        futures = {pool.submit(_run_packed, (data, name, after)): name for name in order}
-        for future in as_completed(futures):
-            finished[futures[future]] = future.result()
-            if done:
-                done()
+    for index, result in resilient_map(_run_packed, [(data, name, after) for name in order], count):
+        if isinstance(result, WorkerLost):
+            raise WorkerLost(f"scheme {order[index]}: {result}")
+        finished[order[index]] = result
+        if done:
+            done()
     return [finished[name] for name in schemes]
