@@ -233,7 +233,7 @@ def test_a_killed_run_leaves_the_previous_results_and_the_next_run_cleans_up(tmp
     again = subprocess.run([*command[:5], "pid_voltage", *command[6:]], capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     after = _manifest_holds(output, "run")
-    assert set(after["files"]) == {"pid_voltage.csv", "pid_voltage.png", "comparison.png", "summary.json",
+    assert set(after["files"]) == {"pid_voltage.csv", "pid_voltage.png", "comparison.png", "summary.json", "sections.csv",
                                    "report.html"}
     assert sorted(p.name for p in output.iterdir()) == sorted([*after["files"], "run_manifest.json"])
     assert json.loads((output / "summary.json").read_text())["runs"][0]["scheme"] == "pid_voltage"
