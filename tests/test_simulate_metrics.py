@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from offroad_mpc.control.controllers import ConstantCommand
 from offroad_mpc.control.controllers.base import Controller
 from offroad_mpc.core.errors import InputError
+from offroad_mpc.core.grounds import ground_table, parse_grounds
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.scenario import Scenario, SimulationSettings
 from offroad_mpc.core.terrain import Terrain
@@ -144,11 +145,15 @@ def test_slip_warning_follows_the_adhesion_limit(params):
     level = Terrain.from_segments([(100.0, 0.0)])
     cruise = summarize(simulate(Plant(params, level), ConstantCommand("c", Converter.VOLTAGE, 1.5, 0.02), 6.0))
     assert not cruise.slip_warning and cruise.max_traction_over_adhesion < 0.5
-    # stalled on 13 deg at full voltage: the wheels must carry f + tan(13 deg) = 0.25 > 0.23
+    # stalled on 13 deg at full voltage: the wheels must carry f + tan(13 deg) = 0.251 of the weight,
+    # the uncoated ramp (the rigid ground's warning ground) gives mu_peak x share = f + tan(12.5 deg)
     climb = Terrain.from_segments([(20.0, 13.0)])
     stalled = summarize(simulate(Plant(params, climb), ConstantCommand("c", Converter.VOLTAGE, 4.3, 0.02), 3.0))
     assert stalled.slip_warning
-    grippy = summarize(simulate(Plant(params.replace(adhesion_coefficient=0.6), climb), ConstantCommand("c", Converter.VOLTAGE, 4.3, 0.02), 3.0))
+    assert stalled.ground == "rigid" and stalled.peak_slip == 0.0 and stalled.slip_energy_J == 0.0
+    coated = ground_table(parse_grounds({"rigid_coated": {"contact": "rigid", "warning_ground": "ramp_coated"}}))
+    grippy_climb = Terrain.from_segments([(20.0, 13.0)], ground=coated["rigid_coated"])
+    grippy = summarize(simulate(Plant(params, grippy_climb), ConstantCommand("c", Converter.VOLTAGE, 4.3, 0.02), 3.0))
     assert not grippy.slip_warning
 
 

@@ -54,6 +54,9 @@ def input_error_from_validation(
 ) -> InputError:
     """Turn the first pydantic validation error into a one-line :class:`InputError`."""
     first = error.errors()[0]
+    raised = first.get("ctx", {}).get("error")
+    if isinstance(raised, InputError):
+        return raised  # a validator that already wrote the one-line message
     loc = tuple(first.get("loc", ()))
     field = ".".join(str(part) for part in loc) or "value"
     if prefix:

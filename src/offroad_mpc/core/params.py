@@ -70,13 +70,25 @@ class RobotParams(BaseModel):
     battery_voltage_V: float = Field(7.2, gt=0, le=1000, description="battery voltage")
     rated_wheel_speed_rad_s: float = Field(5.3, gt=0, le=1e3, description="thesis reference speed")
     motor_count: int = Field(2, ge=1, le=16, description="identical driven wheels/motors")
-    adhesion_coefficient: float = Field(
-        0.23,
+    driven_weight_share: float = Field(
+        0.9,
         gt=0,
-        le=3,
+        le=1,
         description=(
-            "tyre-ground adhesion for the slip warning; 0.23 = f + tan(12 deg): the thesis (3.3) found "
-            "the robot's gradeability limited by adhesion to about 12 deg"
+            "share of the weight on the driven wheels (the rest on the casters), load transfer neglected; "
+            "estimated: the X80 rocks on its drive axle (thesis 3.2.2: only one of its two casters touches, and "
+            "the front one lifts on the climb), so its centre of mass is within about 2.5 cm of the axle on a "
+            "0.25 m wheel base: at least 0.9 on the driven wheels"
+        ),
+    )
+    slip_speed_band_mps: float = Field(
+        0.01,
+        gt=0,
+        le=1,
+        description=(
+            "speed below which the slip's denominator max(|v_w|, |v|) is held (slip regular at standstill and "
+            "reversing); a robot held on a slope creeps at its slip times this speed (about 1.7 mm/s at the "
+            "peak of the thesis ramp's curve, below the 4.7 mm/s stall threshold)"
         ),
     )
     gravity_mps2: float = Field(GRAVITY_MPS2, gt=0, le=100, description="gravitational acceleration")

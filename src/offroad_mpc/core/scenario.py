@@ -19,14 +19,15 @@ Example ``scenario.toml``::
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from offroad_mpc.core.errors import input_error_from_validation
+from offroad_mpc.core.errors import InputError, input_error_from_validation
 from offroad_mpc.core.io import load_toml_model
 from offroad_mpc.core.params import RobotParams
-from offroad_mpc.core.terrain import Terrain, named_terrain, parse_terrain
+from offroad_mpc.core.grounds import Ground, ground, ground_table, parse_grounds
+from offroad_mpc.core.terrain import RIG_GROUND, Terrain, named_terrain, parse_terrain
 from offroad_mpc.core.terrain_spec import build_source, is_source_spec, parse_source
 
 
@@ -37,10 +38,14 @@ class TerrainSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    name: str | None = Field(None, description="ditch, ramp-30, ramp-47-13, ditch:DOWN,UP, dem:..., gpx:..., iso8608:...")
+    name: str | None = Field(None, description="ditch, ramp-30, ramp-47-13, ditch:DOWN,UP[:GROUND], dem:..., gpx:..., iso8608:...")
     downhill_deg: float | None = Field(None, ge=-89, le=0)
     uphill_deg: float | None = Field(None, ge=0, le=89)
-    segments: list[tuple[float, float]] | None = Field(None, description="(length_m, slope_deg) pairs")
+    segments: list[tuple[float, float] | tuple[float, float, str]] | None = Field(
+        None, description="(length_m, slope_deg) pairs or (length_m, slope_deg, ground) triples")
+    ground: str | None = Field(
+        None, description="ground of every segment without its own (default: rigid, the thesis's no-slip contact; "
+                          "'rig' on the thesis's rigs: their wooden surfaces)")
     csv: str | None = Field(None, description="CSV with a header distance_<unit>,elevation_<unit>")
     distance: Literal["horizontal", "path"] = "horizontal"
     label: str | None = Field(None, description="name of the road in results (default: from its source)")
@@ -83,21 +88,37 @@ class TerrainSpec(BaseModel):
             raise ValueError(f"{misplaced[0]} does not apply to this terrain source")
         return self
 
-    def build(self, base_directory: Path | None = None, robot: RobotParams | None = None) -> Terrain:
+    def build(self, base_directory: Path | None = None, robot: RobotParams | None = None,
+              grounds: Mapping[str, Ground] | None = None) -> Terrain:
         """The profile; sampled sources (dem, gpx, iso8608) are smoothed for ``robot``'s wheel base
-        and wheel radius (default: the X80 of Table 2-1)."""
+        and wheel radius (default: the X80 of Table 2-1); ``grounds``: the ground table (default:
+        the built-in grounds)."""
         params = robot or RobotParams()
+        table = ground_table() if grounds is None else grounds
         if self.name is not None and is_source_spec(self.name):
             try:
-                spec = TerrainSpec.model_validate({**parse_source(self.name), "label": self.label})
+                spec = TerrainSpec.model_validate({**parse_source(self.name), "label": self.label, "ground": self.ground})
             except ValidationError as error:
                 raise input_error_from_validation(error, TerrainSpec, prefix="terrain") from None
-            return spec.build(base_directory, params)
+            return spec.build(base_directory, params, table)
+        road = self._profile(base_directory, params, table)
+        if self.ground is None or self.segments is not None:
+            return road
+        if self.ground == RIG_GROUND:
+            if self.name is None:
+                raise InputError("terrain.ground = 'rig' applies to the thesis's named rigs only (terrain.name)")
+            return named_terrain(self.name, RIG_GROUND)
+        return road.with_grounds(ground(self.ground, table))
+
+    def _profile(self, base_directory: Path | None, params: RobotParams, table: Mapping[str, Ground]) -> Terrain:
         if self.dem is not None or self.gpx is not None or self.iso8608 is not None:
-            fields = self.model_dump(include=set(TerrainSpec.model_fields) - {"name", "label", "distance"})
+            fields = self.model_dump(include=set(TerrainSpec.model_fields) - {"name", "label", "distance", "ground"})
             return build_source(fields, base_directory, params.wheelbase_m, params.wheel_radius_m, self.label)
         if self.segments is not None:
-            return Terrain.from_segments(self.segments, name=self.label or "segments")
+            default = ground(self.ground, table) if self.ground is not None else None
+            rows = [(row[0], row[1], _named(table, row[2], f"terrain.segments[{k}].ground")) if len(row) == 3 else row
+                    for k, row in enumerate(self.segments)]
+            return Terrain.from_segments(rows, name=self.label or "segments", ground=default)
         if self.csv is not None:
             path = Path(self.csv)
             if base_directory is not None and not path.is_absolute():
@@ -108,7 +129,14 @@ class TerrainSpec(BaseModel):
                 -47.0 if self.downhill_deg is None else self.downhill_deg,
                 13.0 if self.uphill_deg is None else self.uphill_deg,
             )
-        return parse_terrain(self.name) if self.name else named_terrain("ditch")
+        return parse_terrain(self.name, table) if self.name else named_terrain("ditch")
+
+
+def _named(table: Mapping[str, Ground], name: str, field_name: str) -> Ground:
+    try:
+        return ground(name, table)
+    except InputError as error:
+        raise InputError(f"{field_name}: {error}") from None
 
 
 class SimulationSettings(BaseModel):
@@ -168,7 +196,18 @@ class Scenario(BaseModel):
     simulation: SimulationSettings = Field(default_factory=SimulationSettings)
     planning: PlanningSettings = Field(default_factory=PlanningSettings)
     schemes: dict[str, dict[str, Any]] = Field(default_factory=dict, description="per-scheme settings")
+    grounds: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="ground types of this scenario beside the built-in ones (core.grounds keys)")
     base_directory: str | None = Field(None, exclude=True)
+
+    @model_validator(mode="after")
+    def _grounds_valid(self) -> "Scenario":
+        self.ground_table()  # bad ground data: one InputError naming grounds.NAME.FIELD
+        return self
+
+    def ground_table(self) -> dict[str, Ground]:
+        """The built-in grounds and this scenario's ``[grounds]``."""
+        return ground_table(parse_grounds(self.grounds))
 
     @classmethod
     def create(cls, **values: Any) -> "Scenario":
@@ -196,6 +235,7 @@ class Scenario(BaseModel):
             "simulation": self.simulation,
             "planning": self.planning,
             "schemes": self.schemes,
+            "grounds": self.grounds,
             "base_directory": self.base_directory,
         }
         values.update(changes)
@@ -203,7 +243,7 @@ class Scenario(BaseModel):
 
     def build_terrain(self) -> Terrain:
         base = Path(self.base_directory) if self.base_directory else None
-        return self.terrain.build(base, self.robot)
+        return self.terrain.build(base, self.robot, self.ground_table())
 
     def nominal_speed(self, terrain: Terrain) -> float:
         """Time-indexed mode: the speed that maps time onto the road [m/s].
@@ -229,4 +269,5 @@ class Scenario(BaseModel):
             "simulation": simulation,
             "planning": self.planning.model_dump(),
             "schemes": self.schemes,
+            **({"grounds": self.grounds} if self.grounds else {}),
         }

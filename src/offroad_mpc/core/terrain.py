@@ -3,7 +3,9 @@
 A profile is a chain of straight segments, each with a path length (measured along the surface,
 which is what the wheels roll over) and a slope angle. The slope is piecewise constant and
 right-continuous (at an edge the robot sees the segment that starts there); before the start and
-beyond the end the road is level. The end of the profile is the finish line.
+beyond the end the road is level. The end of the profile is the finish line. Every segment carries a ground type
+(:mod:`offroad_mpc.core.grounds`; default ``rigid``, the thesis's no-slip contact); the level road
+before the start has the first segment's ground, the road beyond the finish the last one's.
 
 Physical bounds (every constructor): a segment is :data:`MIN_SEGMENT_M` (0.1 mm) to
 :data:`MAX_SEGMENT_M` (100 km) long, a route at most :data:`MAX_ROUTE_M` (1000 km), a slope within
@@ -21,11 +23,12 @@ import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Literal, Sequence
+from typing import Callable, Iterable, Literal, Mapping, Sequence
 
 import numpy as np
 
 from offroad_mpc.core.errors import InputError
+from offroad_mpc.core.grounds import RIGID, Ground, ground
 
 MAX_ABS_SLOPE_DEG = 89.0
 """Steeper segments are refused: the model (no tipping, no wall driving) is meaningless there."""
@@ -78,11 +81,16 @@ class Terrain:
         Path positions of the segment edges [m], starting at 0, strictly increasing.
     slopes_rad
         Slope of each segment [rad], positive uphill; ``len(edges_m) - 1`` entries.
+    grounds
+        Ground of each segment (:class:`offroad_mpc.core.grounds.Ground` or a built-in ground's
+        name), or one ground for all of them; default ``rigid``. The no-slip ``rigid`` ground cannot
+        be mixed with slip grounds on one road (the plant is either rigid or slipping).
     """
 
     name: str
     edges_m: np.ndarray
     slopes_rad: np.ndarray
+    grounds: tuple = None  # type: ignore[assignment]
     elevations_m: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -110,6 +118,7 @@ class Terrain:
                 f"terrain: slope {np.degrees(slopes).max():g} deg is out of the allowed range "
                 f"[-{MAX_ABS_SLOPE_DEG:g}, {MAX_ABS_SLOPE_DEG:g}] deg"
             )
+        object.__setattr__(self, "grounds", _segment_grounds(self.grounds, len(slopes)))
         elevations = np.concatenate([[0.0], np.cumsum(np.diff(edges) * np.sin(slopes))])
         edges.flags.writeable = False
         slopes.flags.writeable = False
@@ -121,6 +130,30 @@ class Terrain:
         padded = np.concatenate([[0.0], slopes, [0.0]])
         padded.flags.writeable = False
         object.__setattr__(self, "_padded_slopes", padded)
+
+    # ------------------------------------------------------------------ grounds
+    @property
+    def rigid(self) -> bool:
+        """Whether every segment is the no-slip ``rigid`` ground."""
+        return all(g.rigid for g in self.grounds)
+
+    @property
+    def ground_names(self) -> tuple[str, ...]:
+        return tuple(g.name for g in self.grounds)
+
+    def padded_grounds(self) -> tuple[Ground, ...]:
+        """The grounds indexed like :meth:`slope_table`'s table: before the start, each segment,
+        from the finish on."""
+        return (self.grounds[0], *self.grounds, self.grounds[-1])
+
+    def ground_at(self, position_m: float) -> Ground:
+        """The ground at a path position (before the start: the first segment's; from the finish
+        on: the last one's)."""
+        return self.padded_grounds()[int(np.searchsorted(self.edges_m, float(position_m), side="right"))]
+
+    def with_grounds(self, grounds: "Ground | str | Sequence[Ground | str]", name: str | None = None) -> "Terrain":
+        """The same profile on other grounds (one for all segments, or one per segment)."""
+        return Terrain(name or self.name, self.edges_m, self.slopes_rad, grounds)
 
     # ------------------------------------------------------------------ lookups
     @property
@@ -164,35 +197,54 @@ class Terrain:
         eight segments is summarised (count, slope range)."""
         if len(self.slopes_rad) > 8:
             degrees = np.degrees(self.slopes_rad)
+            grounds = ", ".join(dict.fromkeys(self.ground_names))
             return (
                 f"{self.name}: {len(degrees)} segments, slopes {degrees.min():.3g} .. {degrees.max():.3g} deg "
-                f"(finish at {self.finish_m:g} m)"
+                f"(finish at {self.finish_m:g} m){'' if self.rigid else ' on ' + grounds}"
             )
-        parts = ", ".join(f"{length:g} m @ {angle:g} deg" for length, angle in self.segments)
-        return f"{self.name}: {parts} (finish at {self.finish_m:g} m)"
+        if len(set(self.ground_names)) == 1:
+            parts = ", ".join(f"{length:g} m @ {angle:g} deg" for length, angle in self.segments)
+            on = "" if self.rigid else f" on {self.ground_names[0]}"
+        else:
+            parts = ", ".join(f"{length:g} m @ {angle:g} deg {ground}"
+                              for (length, angle), ground in zip(self.segments, self.ground_names))
+            on = ""
+        return f"{self.name}: {parts}{on} (finish at {self.finish_m:g} m)"
 
     def to_dict(self) -> dict[str, object]:
         """Plain-data description for ``summary.json``."""
         return {
             "name": self.name,
-            "segments": [{"length_m": length, "slope_deg": angle} for length, angle in self.segments],
+            "segments": [{"length_m": length, "slope_deg": angle, "ground": ground}
+                         for (length, angle), ground in zip(self.segments, self.ground_names)],
             "finish_m": self.finish_m,
+            "grounds": {g.name: g.to_dict() for g in self.grounds},
         }
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_segments(cls, segments: Iterable[Sequence[float]], name: str = "segments") -> "Terrain":
-        """Build a profile from ``(length_m, slope_deg)`` pairs.
+    def from_segments(cls, segments: Iterable[Sequence[float]], name: str = "segments",
+                      ground: "Ground | str | None" = None) -> "Terrain":
+        """Build a profile from ``(length_m, slope_deg)`` pairs, or ``(length_m, slope_deg, ground)``
+        triples; a segment without a ground of its own gets ``ground`` (default ``rigid``).
 
         Raises
         ------
         InputError
-            If a length is not a finite number within ``[MIN_SEGMENT_M, MAX_SEGMENT_M]`` or an
-            angle is outside +-89 deg.
+            If a length is not a finite number within ``[MIN_SEGMENT_M, MAX_SEGMENT_M]``, an
+            angle is outside +-89 deg or a ground is unknown.
         """
         rows = list(segments)
         if not rows:
             raise InputError("terrain.segments: at least one segment is required")
+        default = RIGID if ground is None else ground
+        grounds = []
+        for number, row in enumerate(rows):
+            if isinstance(row, (list, tuple)) and len(row) == 3:
+                grounds.append(row[2] if isinstance(row[2], Ground) else _ground_named(row[2], f"terrain.segments[{number}].ground"))
+                rows[number] = tuple(row[:2])
+            else:
+                grounds.append(default)
         try:
             table = np.array(rows, dtype=float)
             if table.ndim != 2 or table.shape[1] != 2:
@@ -231,7 +283,7 @@ class Terrain:
             )
         # correctly rounded partial sums, so that 1.2 + 1.5 + 1.1 is the double nearest 3.8
         edges = np.concatenate([[0.0], _exact_partial_sums(lengths.tolist())])
-        return cls(name=name, edges_m=edges, slopes_rad=np.radians(angles))
+        return cls(name=name, edges_m=edges, slopes_rad=np.radians(angles), grounds=tuple(grounds))
 
     @classmethod
     def ditch(
@@ -240,8 +292,10 @@ class Terrain:
         uphill_deg: float = 13.0,
         lengths_m: tuple[float, float, float, float] = (1.2, 1.5, 1.1, 0.5),
         name: str | None = None,
+        ground: "Ground | str | None" = None,
     ) -> "Terrain":
-        """The thesis ditch (section 2.1.1): level, downhill, uphill, level.
+        """The thesis ditch (section 2.1.1): level, downhill, uphill, level, on one ground
+        (default ``rigid``).
 
         The parametric study (thesis 5.3) keeps the lengths and varies the angles,
         downhill in [-47, 0] deg and uphill in [0, 13] deg.
@@ -255,7 +309,7 @@ class Terrain:
         )
         level_in, down, up, level_out = lengths_m
         return cls.from_segments(
-            [(level_in, 0.0), (down, downhill_deg), (up, uphill_deg), (level_out, 0.0)], name=label
+            [(level_in, 0.0), (down, downhill_deg), (up, uphill_deg), (level_out, 0.0)], name=label, ground=ground
         )
 
     @classmethod
@@ -341,14 +395,55 @@ class Terrain:
         except OSError as error:
             raise InputError(f"{where}: cannot read ({error.strerror or error})") from None
         text = _decode_utf8(raw, where)
-        header_line, header_end, columns, scales = _csv_header(text, where)
+        header_line, header_end, columns, scales, ground_column = _csv_header(text, where)
         body = text[header_end:]
         table, line_of = _read_numeric_columns(body, columns, where, first_line=header_line + 1)
         distances = table[:, 0] * scales[0]
         elevations = table[:, 1] * scales[1]
-        return _profile_from_points(
+        profile = _profile_from_points(
             distances, elevations, distance, name or file.stem, lambda row: f"{where}: line {line_of(row)}", where
         )
+        if ground_column is None:
+            return profile
+        # the ground named on a row applies to the piece from that point to the next
+        rows = [line for line in body.splitlines() if not _skippable(line)]
+        grounds = []
+        for row, line in enumerate(rows[:-1]):
+            cells = next(csv.reader([line]), [])
+            value = cells[ground_column].strip() if len(cells) > ground_column else ""
+            grounds.append(_ground_named(value, f"{where}: line {line_of(row)}: ground"))
+        return profile.with_grounds(grounds)
+
+
+def _ground_named(value: object, field_name: str) -> Ground:
+    """A built-in ground by name; an unknown one is an InputError naming ``field_name``."""
+    try:
+        return ground(str(value))
+    except InputError as error:
+        raise InputError(f"{field_name}: {error}") from None
+
+
+def _segment_grounds(grounds: object, count: int) -> tuple[Ground, ...]:
+    """One :class:`Ground` per segment from None (rigid), one ground or name, or a sequence."""
+    if grounds is None:
+        grounds = RIGID
+    if isinstance(grounds, (str, Ground)):
+        single = grounds if isinstance(grounds, Ground) else _ground_named(grounds, "terrain.ground")
+        resolved = (single,) * count
+    else:
+        items = list(grounds)
+        if len(items) != count:
+            raise InputError(f"terrain.grounds: {len(items)} grounds for {count} segments (one per segment)")
+        resolved = tuple(item if isinstance(item, Ground) else _ground_named(item, f"terrain.grounds[{k}]")
+                         for k, item in enumerate(items))
+    kinds = {g.rigid for g in resolved}
+    if len(kinds) > 1:
+        slip = next(k for k, g in enumerate(resolved) if not g.rigid)
+        raise InputError(
+            f"terrain.grounds: the no-slip ground 'rigid' cannot be mixed with slip grounds on one road "
+            f"(segment {slip} is {resolved[slip].name!r}); use slip grounds throughout"
+        )
+    return resolved
 
 
 def _exact_partial_sums(values: list[float]) -> list[float]:
@@ -482,9 +577,9 @@ def _skippable(line: str) -> bool:
     return not stripped or stripped.startswith("#")
 
 
-def _csv_header(text: str, where: str) -> tuple[int, int, tuple[int, int], tuple[float, float]]:
+def _csv_header(text: str, where: str) -> tuple[int, int, tuple[int, int], tuple[float, float], int | None]:
     """Find and check the header: ``(line number, end offset, (distance column, elevation column),
-    (distance scale, elevation scale) to metres)``."""
+    (distance scale, elevation scale) to metres, ground column or None)``."""
     offset = 0
     line_number = 0
     while offset < len(text):
@@ -515,7 +610,8 @@ def _csv_header(text: str, where: str) -> tuple[int, int, tuple[int, int], tuple
                 )
         columns = (found["distance"][0], found["elevation"][0])
         scales = (LENGTH_UNITS[found["distance"][1]], LENGTH_UNITS[found["elevation"][1]])
-        return line_number, offset, columns, scales
+        ground_column = cells.index("ground") if "ground" in cells else None
+        return line_number, offset, columns, scales, ground_column
     raise InputError(f"{where}: at least two points are required, found 0 (the file is empty)")
 
 
@@ -600,25 +696,72 @@ RIGS: dict[str, dict[str, object]] = {
 in reverse changes only the signs of the motor signals in this straight-line model, not the
 physics; it is recorded with the results."""
 
+RIG_GROUND = "rig"
+"""The ground option that puts the thesis's own surfaces on its ramps (``ramp-47-13:rig``)."""
 
-def named_terrain(name: str) -> Terrain:
-    """One of :data:`NAMED_TERRAINS` or a rig of :data:`RIGS`."""
-    if name in RIGS:
-        return Terrain.from_segments(RIGS[name]["segments"], name=name)
-    if name not in NAMED_TERRAINS:
+RIG_GROUNDS: dict[str, tuple[str, ...]] = {
+    # thesis 3.2.1: the wooden rigs; "the uphill part was sprayed with an adhesive" (the 47/13 set-up)
+    "ramp-30": ("ramp_uncoated",) * 4,
+    "ramp-47-13": ("ramp_uncoated", "ramp_uncoated", "ramp_coated", "ramp_uncoated"),
+    "rig-47-13": ("ramp_uncoated", "ramp_coated"),
+    "rig-30": ("ramp_uncoated", "ramp_uncoated"),
+}
+"""The surfaces of the thesis's rigs, segment by segment (used with the ground option ``rig``)."""
+
+
+def named_terrain(name: str, ground: "Ground | str | None" = None) -> Terrain:
+    """One of :data:`NAMED_TERRAINS` or a rig of :data:`RIGS`, on ``ground`` (default ``rigid``;
+    ``"rig"``: the thesis's wooden surfaces of :data:`RIG_GROUNDS`)."""
+    if name not in RIGS and name not in NAMED_TERRAINS:
         raise InputError(f"terrain = {name!r} is unknown; choose one of {', '.join([*NAMED_TERRAINS, *RIGS])}")
-    return Terrain.from_segments(NAMED_TERRAINS[name], name=name)
+    segments = RIGS[name]["segments"] if name in RIGS else NAMED_TERRAINS[name]
+    if ground == RIG_GROUND:
+        if name not in RIG_GROUNDS:
+            raise InputError(f"terrain = {name!r}: the ground 'rig' applies to the thesis's rigs only "
+                             f"({', '.join(RIG_GROUNDS)})")
+        return Terrain.from_segments(segments, name=f"{name} (rig surfaces)").with_grounds(RIG_GROUNDS[name])
+    terrain = Terrain.from_segments(segments, name=name, ground=ground)
+    return terrain if terrain.rigid else terrain.with_grounds(terrain.grounds, name=f"{name} on {terrain.ground_names[0]}")
 
 
-def parse_terrain(spec: str) -> Terrain:
-    """Parse a command-line terrain: a name, ``ditch:DOWN,UP`` (degrees) or a CSV path."""
+def parse_terrain(spec: str, grounds: "Mapping[str, Ground] | None" = None) -> Terrain:
+    """Parse a command-line terrain: a name, ``ditch:DOWN,UP`` (degrees) or a CSV path, each
+    optionally followed by ``:GROUND`` (``ditch:-47,13:gravel``, ``ditch:gravel``,
+    ``ramp-47-13:rig``, ``profile.csv:grass``); ``grounds``: the table the ground is looked up in
+    (default: the built-in grounds)."""
     text = spec.strip()
-    if text.startswith("ditch:"):
-        try:
-            down, up = (float(value) for value in text.removeprefix("ditch:").split(","))
-        except ValueError:
-            raise InputError(f"terrain = {spec!r} is invalid: use ditch:DOWNHILL_DEG,UPHILL_DEG") from None
-        return Terrain.ditch(down, up)
-    if text.lower().endswith(".csv"):
+    head, _, rest = text.partition(":")
+    if head == "ditch" and rest:
+        angles, _, ground_name = rest.partition(":")
+        if "," not in angles:  # ditch:GROUND
+            angles, ground_name = "", angles
+    elif text.lower().endswith(".csv"):
         return Terrain.from_csv(text)
-    return named_terrain(text)
+    else:
+        base, _, ground_name = text.rpartition(":") if ":" in text else (text, "", "")
+        angles = None
+        if base.lower().endswith(".csv"):
+            terrain = Terrain.from_csv(base)
+            return terrain.with_grounds(_lookup(ground_name, grounds), name=f"{terrain.name} on {ground_name}")
+        if ground_name == RIG_GROUND:
+            return named_terrain(base, RIG_GROUND)
+        if ground_name:
+            return named_terrain(base, _lookup(ground_name, grounds))
+        return named_terrain(text)
+    on = _lookup(ground_name, grounds) if ground_name else None
+    if angles:
+        try:
+            down, up = (float(value) for value in angles.split(","))
+        except ValueError:
+            raise InputError(f"terrain = {spec!r} is invalid: use ditch:DOWNHILL_DEG,UPHILL_DEG[:GROUND]") from None
+        terrain = Terrain.ditch(down, up, ground=on)
+    else:
+        terrain = Terrain.ditch(ground=on)
+    return terrain if terrain.rigid else terrain.with_grounds(terrain.grounds, name=f"{terrain.name} on {on.name}")
+
+
+def _lookup(name: str, grounds: "Mapping[str, Ground] | None") -> Ground:
+    try:
+        return ground(name, grounds)
+    except InputError as error:
+        raise InputError(f"terrain: {error}") from None

@@ -19,6 +19,7 @@ from numba import njit
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.physics import laws
 from offroad_mpc.physics.log_layout import (
+    CONTACT_FORCE,
     CURRENT,
     ENERGY_TERMS,
     FIRST_ENERGY,
@@ -26,8 +27,11 @@ from offroad_mpc.physics.log_layout import (
     MOTOR_SPEED,
     POSITION,
     SATURATED,
+    SLIP,
     SLOPE,
     TIME,
+    VEHICLE_ACCELERATION,
+    VEHICLE_SPEED,
     VOLTAGE,
 )
 
@@ -35,14 +39,22 @@ from offroad_mpc.physics.log_layout import (
 (
     P_J, P_L, P_K, P_R, P_B, P_R_OVER_I, P_GR_OVER_N, P_F, P_ETA,
     P_BRUSH, P_IBAND, P_VEPS, P_VLIM, P_ILIM, P_VNOM, P_G_OVER_N, P_INV_I,
-) = range(17)
+    P_JM, P_MV, P_ND, P_SBAND, P_MV_SHARE, P_MW_SHARE,
+) = range(23)
 N_ENERGIES = len(ENERGY_TERMS)
 
 
 def parameter_vector(params: RobotParams, nominal_speed_mps: float) -> np.ndarray:
-    """The robot's parameters as the kernel reads them (``nominal_speed_mps``: time-indexed road)."""
+    """The robot's parameters as the kernels read them (``nominal_speed_mps``: time-indexed road).
+
+    The last six serve the slip plant (:mod:`offroad_mpc.physics.slip_integrator`) and the rigid
+    plant's contact-force log: the motor + wheel inertia ``J`` alone, the vehicle's mass per driven
+    wheel ``m_v = Theta_0 m / n``, the normal load on a driven wheel on the level ``share W / n``,
+    the slip band, and the mass shares ``m_v / M``, ``m_w / M`` of the two-mass contact
+    (``m_w = J i^2 / r^2``, ``M = m_v + m_w``: ``J_eff = M r^2 / i^2``).
+    """
     p = params
-    vector = np.empty(17)
+    vector = np.empty(23)
     vector[P_J] = p.effective_inertia_kg_m2
     vector[P_L] = p.armature_inductance_H
     vector[P_K] = p.torque_constant_Nm_per_A
@@ -60,6 +72,14 @@ def parameter_vector(params: RobotParams, nominal_speed_mps: float) -> np.ndarra
     vector[P_VNOM] = nominal_speed_mps
     vector[P_G_OVER_N] = p.weight_N / p.motor_count
     vector[P_INV_I] = 1.0 / p.gear_ratio
+    vector[P_JM] = p.motor_inertia_kg_m2
+    vehicle = p.mass_factor * p.mass_kg / p.motor_count
+    wheel = p.motor_inertia_kg_m2 * (p.gear_ratio / p.wheel_radius_m) ** 2
+    vector[P_MV] = vehicle
+    vector[P_ND] = p.driven_weight_share * p.weight_N / p.motor_count
+    vector[P_SBAND] = p.slip_speed_band_mps
+    vector[P_MV_SHARE] = vehicle / (vehicle + wheel)
+    vector[P_MW_SHARE] = wheel / (vehicle + wheel)
     return vector
 
 
@@ -136,6 +156,7 @@ def powers(p, edges, sines, cosines, coordinate, w, current, voltage, out):
     out[5] = p_gear
     out[6] = p_roll
     out[7] = p_grade
+    out[8] = 0.0  # no slip on the rigid ground
 
 
 @njit(cache=True)
@@ -332,6 +353,14 @@ def advance(
         log[r, SLOPE] = alpha_e
         log[r, LOAD_TORQUE] = t_mech_e
         log[r, SATURATED] = 1.0 if saturated else 0.0
+        # what the rigid contact must transmit: the static force and the vehicle's inertial force
+        v_e = p[P_R_OVER_I] * w
+        acceleration = p[P_R_OVER_I] * laws.shaft_acceleration(current, w, t_mech_e, p[P_K], p[P_B], p[P_J])
+        static = laws.static_wheel_torque_Nm(p[P_G_OVER_N], p[P_F], sin_e, cos_e, laws.regularised_sign(v_e, p[P_VEPS]))
+        log[r, VEHICLE_SPEED] = v_e
+        log[r, SLIP] = 0.0
+        log[r, CONTACT_FORCE] = static + p[P_MV] * acceleration
+        log[r, VEHICLE_ACCELERATION] = acceleration
         for j in range(N_ENERGIES):
             log[r, FIRST_ENERGY + j] = energies[j]
     state[0] = x

@@ -26,6 +26,16 @@ Laws (thesis numbers; the brief's corrections noted)::
     L dI/dt = V - V_brush - R I - K w                       armature (2-1)
     J dw/dt = K I - b w - T_mech                            shaft (2-2, vehicle inertia folded into J)
     P      = V I                                            electrical input power
+
+Wheel-ground contact with slip (issue 16; the ``rigid`` ground keeps the laws above)::
+
+    s      = (v_w - v) / max(|v_w|, |v|, v_eps)              slip, regular at standstill and reversing
+    mu(s)  = sign(s) [c1 (1 - exp(-c2 |s|)) - c3 |s|], |s| clipped at 1     Burckhardt (1993), odd
+    N_d    = share W cos(alpha)                              normal load on the driven wheel(s)
+    F      = mu(s) N_d                                       tangential (tractive or braking) force
+    T_c    = (r / i) [g F_static + (F - F_static)]           shaft torque of the contact force: the
+             gearbox factor on the static share (the rigid plant's rule), the dynamic share loss-free
+    P_slip = F (v_w - v)                                     slip loss (never negative)
 """
 
 from __future__ import annotations
@@ -138,6 +148,105 @@ def shaft_load_torques(
         direction = regularised_sign(motor_speeds_rad_s[k], 0.0)
         wheel = static_wheel_torque_Nm(weight_radius_Nm, rolling_resistance, sine, cosine, direction)
         out[k] = shaft_load_torque_Nm(wheel, direction, efficiency, gear_ratio)
+
+
+@njit(cache=True)
+def slip_ratio(wheel_speed_mps: float, vehicle_speed_mps: float, band_mps: float) -> float:
+    """Longitudinal slip ``s = (v_w - v) / max(|v_w|, |v|, v_eps)`` [-].
+
+    ``v_w`` is the wheel's circumferential speed (``r w / i``), ``v`` the vehicle's. Positive when
+    the wheel drives (spins faster than the vehicle moves), negative when it brakes; 1 is a wheel
+    spinning on a vehicle at rest, -1 a locked wheel on a moving vehicle; between 1 and 2 in
+    magnitude when wheel and vehicle move in opposite directions. The denominator is the larger of
+    the two speeds (the driving-slip and braking-slip definitions of SAE J670 in one formula), kept
+    above ``band_mps`` so that it stays regular at standstill and through reversal: below that speed
+    the slip is the slip velocity over ``band_mps``.
+    """
+    denominator = max(abs(wheel_speed_mps), abs(vehicle_speed_mps), band_mps)
+    return (wheel_speed_mps - vehicle_speed_mps) / denominator
+
+
+@njit(cache=True)
+def slip_ratio_gradient(wheel_speed_mps: float, vehicle_speed_mps: float, band_mps: float) -> tuple:
+    """``(ds/dv_w, ds/dv)`` of :func:`slip_ratio` [s/m] (one-sided where the denominator switches)."""
+    aw, av = abs(wheel_speed_mps), abs(vehicle_speed_mps)
+    if aw >= av and aw >= band_mps:  # denominator |v_w|
+        d = aw
+        sign_w = 1.0 if wheel_speed_mps >= 0.0 else -1.0
+        return vehicle_speed_mps * sign_w / (d * d), -1.0 / d
+    if av >= band_mps:  # denominator |v|
+        d = av
+        sign_v = 1.0 if vehicle_speed_mps >= 0.0 else -1.0
+        return 1.0 / d, -wheel_speed_mps * sign_v / (d * d)
+    return 1.0 / band_mps, -1.0 / band_mps
+
+
+@njit(cache=True)
+def burckhardt_friction_with_slope(slip: float, c1: float, c2: float, c3: float) -> tuple:
+    """``(mu(s), d mu / d s)`` of Burckhardt's curve: the friction coefficient, odd in ``s``, and
+    its slope, even in ``s`` (one exponential for both).
+
+    ``mu = sign(s) [c1 (1 - exp(-c2 |s|)) - c3 |s|]`` for ``|s| <= 1`` (Burckhardt, *Fahrwerktechnik:
+    Radschlupf-Regelsysteme*, Vogel 1993; Kiencke & Nielsen, *Automotive Control Systems*, 2005);
+    beyond full slip (wheel and vehicle in opposite directions) the sliding value ``mu(1)``, slope 0.
+    """
+    magnitude = abs(slip)
+    if magnitude > 1.0:
+        decay = math.exp(-c2)
+        value = c1 * (1.0 - decay) - c3
+        slope = 0.0
+    else:
+        decay = math.exp(-c2 * magnitude)
+        value = c1 * (1.0 - decay) - c3 * magnitude
+        slope = c1 * c2 * decay - c3
+    return (value if slip >= 0.0 else -value), slope
+
+
+@njit(cache=True)
+def burckhardt_friction(slip: float, c1: float, c2: float, c3: float) -> float:
+    """Friction coefficient ``mu(s)`` of Burckhardt's curve (:func:`burckhardt_friction_with_slope`)."""
+    return burckhardt_friction_with_slope(slip, c1, c2, c3)[0]
+
+
+@njit(cache=True)
+def burckhardt_friction_slope(slip: float, c1: float, c2: float, c3: float) -> float:
+    """``d mu / d s`` of :func:`burckhardt_friction` (even in ``s``; 0 beyond full slip) [-]."""
+    return burckhardt_friction_with_slope(slip, c1, c2, c3)[1]
+
+
+@njit(cache=True)
+def burckhardt_peak(c1: float, c2: float, c3: float) -> tuple:
+    """``(s_peak, mu_peak)`` of Burckhardt's curve on ``0 < s <= 1``: the zero of the slope,
+    ``s = ln(c1 c2 / c3) / c2``, or full slip where the curve still rises there."""
+    if c3 <= 0.0 or c1 * c2 * math.exp(-c2) >= c3:
+        return 1.0, burckhardt_friction(1.0, c1, c2, c3)
+    s = math.log(c1 * c2 / c3) / c2
+    return s, burckhardt_friction(s, c1, c2, c3)
+
+
+@njit(cache=True)
+def tangential_force_N(friction: float, normal_load_N: float) -> float:
+    """Tangential force of the contact, ``F = mu N_d`` [N] (positive: drives the vehicle forward)."""
+    return friction * normal_load_N
+
+
+@njit(cache=True)
+def contact_shaft_torque_Nm(contact_force_N: float, static_force_N: float, factor: float, radius_over_ratio: float) -> float:
+    """Torque the contact force puts on the motor shaft, ``(r / i) [g F_static + (F - F_static)]`` [N m].
+
+    The gearbox factor ``g`` (:func:`gearbox_factor`, by the power flow of the static wheel torque)
+    applies to the static share of the force (grade and rolling resistance at the vehicle's state),
+    as in the rigid plant, whose inertial torque passes the gearbox loss-free; with ``F`` equal to
+    the static force plus the vehicle's inertial force this is the rigid plant's load torque with
+    the vehicle inertia folded into ``J_eff``: the no-slip limit.
+    """
+    return radius_over_ratio * (factor * static_force_N + (contact_force_N - static_force_N))
+
+
+@njit(cache=True)
+def slip_loss_W(contact_force_N: float, wheel_speed_mps: float, vehicle_speed_mps: float) -> float:
+    """Power dissipated in the contact by slip, ``F (v_w - v)`` [W] (never negative: ``mu`` is odd)."""
+    return contact_force_N * (wheel_speed_mps - vehicle_speed_mps)
 
 
 @njit(cache=True)

@@ -13,6 +13,12 @@ Both motors receive the same command and see the same load on a straight path, s
 integrated and every energy is multiplied by ``motor_count``. The thesis divided by eta in both
 directions, which creates energy downhill; the power-flow rule here never does.
 
+On a slip ground (any ground but ``rigid``, :mod:`offroad_mpc.core.grounds`) the wheel and the
+vehicle are separate bodies coupled by the friction-slip curve of the ground, integrated by
+:mod:`offroad_mpc.physics.slip_integrator`; on the ``rigid`` ground (the default, the thesis's
+plant) the kernel of :mod:`offroad_mpc.physics.integrator` above runs unchanged. The state is
+``[x, w, I, v]`` in both (on the rigid ground ``v = r w / i``).
+
 Two converters feed the armature: a voltage source (PWM, ``|V_a| <= voltage_limit_V``) and a
 current-controlled source (reference limited to ``current_limit_A``, realised by a dead-beat
 current loop at the integration sub-step, output limited to ``voltage_limit_V``). Both report the
@@ -29,13 +35,24 @@ import numpy as np
 from scipy.linalg import expm
 
 from offroad_mpc.core.errors import InputError
+from offroad_mpc.core.grounds import ground
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.scenario import Scenario, SimulationSettings
 from offroad_mpc.core.terrain import Terrain
-from offroad_mpc.physics import integrator
-from offroad_mpc.physics.log_layout import ENERGY_TERMS, LOG_COLUMNS
+from offroad_mpc.physics import integrator, laws, slip_integrator
+from offroad_mpc.physics.log_layout import (
+    CONTACT_FORCE,
+    ENERGY_TERMS,
+    LOAD_TORQUE,
+    LOG_COLUMNS,
+    SLOPE,
+    VEHICLE_ACCELERATION,
+)
 
 DEFAULT_STEP_S = SimulationSettings().integration_step_s
+
+_SLIP_CACHES: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+"""The slip kernel's propagator caches by (parameters, step, grids): a plant is built per run."""
 
 class Converter(str, Enum):
     """Which quantity the power converter imposes on the armature."""
@@ -93,11 +110,21 @@ class Plant:
         self.nominal_speed_mps = nominal
         self._p = integrator.parameter_vector(params, nominal)
         self._edges = np.ascontiguousarray(terrain.edges_m, dtype=float)
-        self._sines = np.ascontiguousarray(np.sin(terrain.slopes_rad))
-        self._cosines = np.ascontiguousarray(np.cos(terrain.slopes_rad))
-        self._props = self._propagator_stack(self.step_s)
-        self._fine_props = self._propagator_stack(self.step_s / integrator.REFINE)
-        self._nano_props = self._propagator_stack(self.step_s / integrator.REFINE**2)
+        self.slip = not terrain.rigid
+        if self.slip:
+            _, padded = terrain.slope_table()
+            self._sines = np.ascontiguousarray(np.sin(padded))
+            self._cosines = np.ascontiguousarray(np.cos(padded))
+            self._grounds = np.ascontiguousarray([
+                [g.rolling_resistance_for(params.rolling_resistance), g.c1, g.c2, g.c3] for g in terrain.padded_grounds()
+            ], dtype=float)
+            self._build_slip_propagators()
+        else:
+            self._sines = np.ascontiguousarray(np.sin(terrain.slopes_rad))
+            self._cosines = np.ascontiguousarray(np.cos(terrain.slopes_rad))
+            self._props = self._propagator_stack(self.step_s)
+            self._fine_props = self._propagator_stack(self.step_s / integrator.REFINE)
+            self._nano_props = self._propagator_stack(self.step_s / integrator.REFINE**2)
 
     # ------------------------------------------------------------------ model
     def linear_matrix(self) -> np.ndarray:
@@ -112,11 +139,13 @@ class Plant:
             ]
         )
 
-    def _propagators(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """exp(hA), h phi1(hA), h phi2(hA) from one block matrix exponential (A may be singular)."""
-        n = 3
+    def _propagators(self, h: float, matrix: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """exp(hA), h phi1(hA), h phi2(hA) from one block matrix exponential (A may be singular;
+        default A: :meth:`linear_matrix`)."""
+        a = self.linear_matrix() if matrix is None else matrix
+        n = a.shape[0]
         block = np.zeros((3 * n, 3 * n))
-        block[:n, :n] = self.linear_matrix() * h
+        block[:n, :n] = a * h
         block[:n, n : 2 * n] = np.eye(n)
         block[n : 2 * n, 2 * n :] = np.eye(n)
         exponential = expm(block)
@@ -125,11 +154,33 @@ class Plant:
         phi2 = exponential[:n, 2 * n :] * h
         return np.ascontiguousarray(phi0), np.ascontiguousarray(phi1), np.ascontiguousarray(phi2)
 
-    def _propagator_stack(self, h: float) -> np.ndarray:
+    def _propagator_stack(self, h: float, matrix: np.ndarray | None = None) -> np.ndarray:
         """(exp(hA), h phi1(hA), h phi2(hA), exp(hA/2), h/2 phi1(hA/2)) stacked for the kernel."""
-        phi0, phi1, phi2 = self._propagators(h)
-        half0, half1, _ = self._propagators(0.5 * h)
+        phi0, phi1, phi2 = self._propagators(h, matrix)
+        half0, half1, _ = self._propagators(0.5 * h, matrix)
         return np.ascontiguousarray(np.stack([phi0, phi1, phi2, half0, half1]))
+
+    def _build_slip_propagators(self) -> None:
+        """The slip kernel's grids of stiffness and its propagator cache (shared by the plants of
+        one robot, step and grid; filled by the kernel as stiffness values are met)."""
+        p = self._p
+        i = integrator
+        # |dF/dD| <= max |mu'| N_d / v_eps (the slip's denominator is at least the band), with a
+        # factor 2; beyond the peak the slope is at least -c3
+        scale = 2.0 * p[i.P_ND] / p[i.P_SBAND]
+        largest = scale * max(c1 * c2 - c3 for _, c1, c2, c3 in self._grounds)
+        most_negative = scale * max(c3 for _, _, _, c3 in self._grounds)
+        steepest_static = p[i.P_G_OVER_N] * (1.0 + max(f for f, _, _, _ in self._grounds))
+        largest_gear = 2.0 * p[i.P_R_OVER_I] ** 2 * steepest_static * (1.0 / p[i.P_ETA] - 1.0) / p[i.P_VEPS]
+        largest_roll = 2.0 * max(f for f, _, _, _ in self._grounds) * p[i.P_G_OVER_N] / p[i.P_VEPS]
+        grid = slip_integrator.stiffness_grid(p, self.step_s, largest, most_negative, largest_gear, largest_roll)
+        key = (tuple(p.tolist()), self.step_s, tuple(grid.tolist()))
+        if key not in _SLIP_CACHES:
+            if len(_SLIP_CACHES) > 16:
+                _SLIP_CACHES.clear()
+            _SLIP_CACHES[key] = slip_integrator.new_cache(grid)
+        self._cache = _SLIP_CACHES[key]
+        self._grid = grid
 
     # ------------------------------------------------------------------ integration
     @property
@@ -185,15 +236,85 @@ class Plant:
         if not math.isfinite(command):
             raise ValueError(f"converter command must be finite, got {command!r}")
         mode = integrator.MODE_VOLTAGE if converter is Converter.VOLTAGE else integrator.MODE_CURRENT
-        return integrator.advance(
+        if self.slip:
+            return slip_integrator.advance(
+                state, float(time_s), int(substeps), self.step_s,
+                *self._cache, self._grid,
+                self._p, self._edges, self._sines, self._cosines, self._grounds, self.time_indexed,
+                mode, float(command), log, int(row), energies,
+            )
+        saturated = integrator.advance(
             state, float(time_s), int(substeps), self.step_s,
             self._props, self._fine_props, self._nano_props,
             self._p, self._edges, self._sines, self._cosines, self.time_indexed,
             mode, float(command), log, int(row), energies,
         )
+        if state.shape[0] > 3:
+            state[3] = self._p[integrator.P_R_OVER_I] * state[1]  # the rigid contact: v = r w / i
+        return saturated
+
+    @property
+    def state_size(self) -> int:
+        """Integrated states: (x, w, I) on the rigid ground, (x, w, I, v) with slip."""
+        return 4 if self.slip else 3
+
+    def new_state(self) -> np.ndarray:
+        """The state at rest at the start, ``[x, w, I, v]``."""
+        return np.zeros(4)
+
+    def initial_log_row(self, log: np.ndarray) -> None:
+        """Row 0 of a log: at rest at the start (the static load of the slope there; with slip the
+        wheel is unloaded until the slip builds up)."""
+        log[0, :] = 0.0
+        slope = float(self.terrain.slope_at(0.0))
+        log[0, SLOPE] = slope
+        p = self._p
+        grade = laws.grade_force_N(p[integrator.P_G_OVER_N], math.sin(slope))  # at rest: no rolling resistance
+        if self.slip:
+            log[0, VEHICLE_ACCELERATION] = -grade / p[integrator.P_MV]
+            return
+        log[0, LOAD_TORQUE] = float(self.load_torque(slope, 0.0))
+        acceleration = p[integrator.P_R_OVER_I] * laws.shaft_acceleration(0.0, 0.0, log[0, LOAD_TORQUE], p[integrator.P_K],
+                                                                           p[integrator.P_B], p[integrator.P_J])
+        log[0, CONTACT_FORCE] = grade + p[integrator.P_MV] * acceleration
+        log[0, VEHICLE_ACCELERATION] = acceleration
+
+    def kinetic_energy(self, motor_speed_rad_s: float, vehicle_speed_mps: float) -> float:
+        """Kinetic energy of one motor's share [J]: with slip the wheel (``J w^2 / 2``, motor side)
+        and the vehicle (``m_v v^2 / 2``) apart, on the rigid ground ``J_eff w^2 / 2``."""
+        p = self._p
+        if self.slip:
+            return (laws.kinetic_energy_J(p[integrator.P_JM], motor_speed_rad_s)
+                    + laws.kinetic_energy_J(p[integrator.P_MV], vehicle_speed_mps))
+        return laws.kinetic_energy_J(p[integrator.P_J], motor_speed_rad_s)
+
+    def adhesion_grounds(self) -> tuple:
+        """The ground whose friction curve judges the contact at each padded road index (before the
+        start, each segment, from the finish on): the ground itself with slip, the rigid ground's
+        ``warning_ground`` (default the thesis's uncoated ramp) on the rigid ground."""
+        grounds = self.terrain.padded_grounds()
+        if self.slip:
+            return grounds
+        table = {g.name: g for g in grounds}
+        return tuple(table.get(g.warning_ground) or ground(g.warning_ground or "ramp_uncoated") for g in grounds)
+
+    def peak_friction(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(s_peak, mu_peak)`` of :meth:`adhesion_grounds` per padded road index."""
+        peaks = [laws.burckhardt_peak(g.c1, g.c2, g.c3) for g in self.adhesion_grounds()]
+        return np.array([s for s, _ in peaks]), np.array([m for _, m in peaks])
+
+    def road_indices(self, time_s: np.ndarray, position_m: np.ndarray) -> np.ndarray:
+        """Padded road index of samples (position, or time on the time-indexed road)."""
+        coordinate = self.nominal_speed_mps * np.asarray(time_s) if self.time_indexed else np.asarray(position_m)
+        return np.searchsorted(self.terrain.edges_m, coordinate, side="right")
 
     def derivatives(self, time_s: float, state: np.ndarray, voltage: float) -> np.ndarray:
-        """d(x, w, I)/dt at ``state`` with armature voltage ``voltage`` (for reference integrators)."""
+        """d(x, w, I)/dt (rigid) or d(x, w, I, v)/dt (slip) at ``state`` with armature voltage
+        ``voltage`` (for reference integrators)."""
+        if self.slip:
+            return np.array(slip_integrator.derivatives(
+                self._p, self._edges, self._sines, self._cosines, self._grounds, self.time_indexed,
+                float(time_s), float(state[0]), float(state[1]), float(state[2]), float(state[3]), float(voltage)))
         return np.array(
             integrator.derivatives(
                 self._p, self._edges, self._sines, self._cosines, self.time_indexed,
@@ -202,9 +323,13 @@ class Plant:
         )
 
     def power_terms(self, time_s: float, state: np.ndarray, voltage: float) -> np.ndarray:
-        """The eight power terms of one motor (:data:`ENERGY_TERMS` order) [W]."""
+        """The power terms of one motor (:data:`ENERGY_TERMS` order) [W]."""
         out = np.empty(len(ENERGY_TERMS))
         coordinate = self.nominal_speed_mps * time_s if self.time_indexed else float(state[0])
+        if self.slip:
+            slip_integrator.powers(self._p, self._edges, self._sines, self._cosines, self._grounds, coordinate,
+                                   float(state[1]), float(state[2]), float(state[3]), float(voltage), out)
+            return out
         integrator.powers(
             self._p, self._edges, self._sines, self._cosines, coordinate,
             float(state[1]), float(state[2]), float(voltage), out,
@@ -212,7 +337,8 @@ class Plant:
         return out
 
     def load_torque(self, slope_rad: np.ndarray, motor_speed_rad_s: np.ndarray) -> np.ndarray:
-        """T_mech on one motor shaft [N m] for arrays of slope and motor speed."""
+        """The rigid contact's T_mech on one motor shaft [N m] for arrays of slope and motor speed
+        (the robot's rolling resistance)."""
         slopes = np.broadcast_to(np.asarray(slope_rad, dtype=float), np.shape(motor_speed_rad_s))
         speeds = np.asarray(motor_speed_rad_s, dtype=float)
         out = np.empty(speeds.shape)

@@ -10,14 +10,11 @@ from offroad_mpc.physics.log_layout import (
     ENERGY_TERMS,
     MOTOR_SPEED,
     POSITION,
+    VEHICLE_SPEED,
     energy_column,
 )
 from offroad_mpc.sim.simulate import Trajectory
 
-_shaft_acceleration = laws.elementwise(laws.shaft_acceleration)
-_regularised_sign = laws.elementwise(laws.regularised_sign)
-_rolling_force = laws.elementwise(laws.rolling_resistance_force_N)
-_grade_force = laws.elementwise(laws.grade_force_N)
 _normal_load = laws.elementwise(laws.normal_load_N)
 
 
@@ -35,12 +32,14 @@ def signals(trajectory: Trajectory) -> dict[str, np.ndarray]:
     voltage = trajectory.column("armature_voltage_V")
     load = trajectory.column("load_torque_Nm")
     ratio = p.wheel_radius_m / p.gear_ratio
-    acceleration = ratio * _shaft_acceleration(current, w, load, p.torque_constant_Nm_per_A, p.damping_Nm_s_per_rad,
-                                                p.effective_inertia_kg_m2)
+    acceleration = trajectory.column("vehicle_acceleration_mps2")
     return {
         "time_s": t,
         "position_m": trajectory.column("position_m"),
-        "speed_mps": ratio * w,
+        "speed_mps": trajectory.column("vehicle_speed_mps"),
+        "wheel_speed_mps": ratio * w,
+        "slip": trajectory.column("slip"),
+        "contact_force_per_wheel_N": trajectory.column("contact_force_N"),
         "slope_deg": np.degrees(trajectory.column("slope_rad")),
         "load_torque_Nm": load,
         "motor_speed_rad_s": w,
@@ -55,6 +54,7 @@ def signals(trajectory: Trajectory) -> dict[str, np.ndarray]:
         "saturated": trajectory.column("saturated"),
         "energy_J": n * trajectory.column("electrical_input_J"),
         "energy_drawn_J": n * trajectory.column("electrical_drawn_J"),
+        "slip_energy_J": n * trajectory.column("slip_loss_J"),
     }
 
 
@@ -63,30 +63,46 @@ BALANCE_FLOOR_J = 1e-6
 
 
 def traction_ratio(trajectory: Trajectory, sig: dict[str, np.ndarray] | None = None) -> np.ndarray:
-    """Tangential force a driven wheel must transmit over what adhesion allows, per sample.
+    """Tangential force of a driven wheel over the adhesion its ground gives, per sample.
 
-    The contact force per wheel carries the grade, the rolling resistance and the translational
-    inertia of the body: ``F = (m/n)(g (f cos(a) s(v) + sin(a)) + dv/dt)``; adhesion allows
-    ``mu (m g / n) cos(a)`` (the weight on the driven wheels). Above 1 the wheels would slip, which
-    the plant does not model: the summary reports it as a warning.
+    The force is the one the contact transmits (with slip) or must transmit (rigid: grade, rolling
+    resistance and the body's inertial force); the adhesion ``mu_peak N_d`` is the peak of the
+    ground's friction curve times the normal load on the driven wheel, ``share (m g / n) cos(a)``.
+    On the rigid ground the curve is the rigid ground's ``warning_ground`` (the thesis's uncoated
+    ramp): above 1 the wheels would slip there, which the rigid plant does not model.
     """
-    p = trajectory.plant.params
+    plant = trajectory.plant
+    p = plant.params
     sig = sig if sig is not None else signals(trajectory)
     slope = np.radians(sig["slope_deg"])
-    direction = _regularised_sign(sig["speed_mps"], p.rolling_speed_band_mps)
-    share = p.weight_N / p.motor_count
-    inertial = p.mass_kg / p.motor_count * sig["normalized_acceleration"] * p.gravity_mps2
-    force = _rolling_force(share, p.rolling_resistance, np.cos(slope), direction) + _grade_force(share, np.sin(slope)) + inertial
-    return np.abs(force) / (p.adhesion_coefficient * _normal_load(share, np.cos(slope)))
+    _, peak = plant.peak_friction()
+    mu = peak[plant.road_indices(sig["time_s"], sig["position_m"])]
+    share = p.driven_weight_share * p.weight_N / p.motor_count
+    return np.abs(sig["contact_force_per_wheel_N"]) / (mu * _normal_load(share, np.cos(slope)))
+
+
+def slipping(trajectory: Trajectory, sig: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(spinning, locked)`` per sample on a slip ground: the slip beyond the peak of the ground's
+    curve (where the contact is unstable and the wheel runs away), driving or braking; all False on
+    the rigid ground."""
+    plant = trajectory.plant
+    sig = sig if sig is not None else signals(trajectory)
+    s = sig["slip"]
+    if not plant.slip:
+        return np.zeros(len(s), dtype=bool), np.zeros(len(s), dtype=bool)
+    peak_slip, _ = plant.peak_friction()
+    limit = peak_slip[plant.road_indices(sig["time_s"], sig["position_m"])]
+    return s > limit, s < -limit
 
 
 def energy_balance(trajectory: Trajectory, end_index: int | None = None) -> dict[str, float]:
     """Energy ledger of the run up to ``end_index`` (default: the end), all motors [J].
 
-    ``electrical_input = copper + brush + damping + gearbox + rolling + kinetic + potential +
-    magnetic``; the residual is what the integration leaves unexplained. Potential energy is the
-    elevation change on the position-indexed road, and the integrated work against the grade in
-    the time-indexed mode (where the grade is no function of position).
+    ``electrical_input = copper + brush + damping + gearbox + rolling + slip + kinetic + potential
+    + magnetic``; the residual is what the integration leaves unexplained. The kinetic energy is
+    the wheels' and the vehicle's (:meth:`Plant.kinetic_energy`); potential energy is the elevation
+    change on the position-indexed road, and the integrated work against the grade in the
+    time-indexed mode (where the grade is no function of position).
     """
     plant = trajectory.plant
     p = plant.params
@@ -95,8 +111,8 @@ def energy_balance(trajectory: Trajectory, end_index: int | None = None) -> dict
     row = trajectory.log[index]
     first = trajectory.log[0]
     names = {name: trajectory.log[:, energy_column(name)] for name in ENERGY_TERMS}
-    kinetic = n * (laws.kinetic_energy_J(p.effective_inertia_kg_m2, row[MOTOR_SPEED])
-                   - laws.kinetic_energy_J(p.effective_inertia_kg_m2, first[MOTOR_SPEED]))
+    kinetic = n * (plant.kinetic_energy(row[MOTOR_SPEED], row[VEHICLE_SPEED])
+                   - plant.kinetic_energy(first[MOTOR_SPEED], first[VEHICLE_SPEED]))
     magnetic = n * (laws.magnetic_energy_J(p.armature_inductance_H, row[CURRENT])
                     - laws.magnetic_energy_J(p.armature_inductance_H, first[CURRENT]))
     if plant.time_indexed:
@@ -110,6 +126,7 @@ def energy_balance(trajectory: Trajectory, end_index: int | None = None) -> dict
         "damping_loss_J": n * names["damping_loss"][index],
         "gearbox_loss_J": n * names["gearbox_loss"][index],
         "rolling_loss_J": n * names["rolling_loss"][index],
+        "slip_loss_J": n * names["slip_loss"][index],
         "kinetic_energy_change_J": kinetic,
         "potential_energy_change_J": potential,
         "magnetic_energy_change_J": magnetic,

@@ -12,9 +12,7 @@ from offroad_mpc.control.controllers.base import Controller, Measurement, Previe
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.physics.log_layout import (
     ENERGY_TERMS,
-    LOAD_TORQUE,
     LOG_COLUMNS,
-    SLOPE,
     TIME,
     VOLTAGE,
 )
@@ -78,14 +76,11 @@ def simulate(
     rows = periods * substeps + 1
     log = plant.new_log(rows)
     command = np.zeros(rows)
-    log[0, :] = 0.0
-    log[0, SLOPE] = plant.terrain.slope_at(0.0)
-    log[0, LOAD_TORQUE] = float(plant.load_torque(log[0, SLOPE], 0.0))
-    state = np.zeros(3)
+    plant.initial_log_row(log)
+    state = plant.new_state()
     energies = np.zeros(len(ENERGY_TERMS))
     preview = Preview(plant.terrain, plant.road_indexing, plant.nominal_speed_mps)
     controller.reset()
-    ratio = plant.params.wheel_radius_m / plant.params.gear_ratio
     voltage = 0.0
     every = max(1, periods // 50)
     for k in range(periods):
@@ -96,7 +91,7 @@ def simulate(
             motor_speed_rad_s=float(state[1]),
             armature_current_A=float(state[2]),
             armature_voltage_V=voltage,
-            ground_speed_mps=float(state[1]) * ratio,
+            ground_speed_mps=float(state[3]),
         )
         value = controller.step(measurement, preview)
         if not math.isfinite(value):

@@ -15,7 +15,7 @@ import numpy as np
 
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing
 from offroad_mpc.core.scenario import SimulationSettings
-from offroad_mpc.sim.metrics import energy_balance, signals, traction_ratio
+from offroad_mpc.sim.metrics import energy_balance, signals, slipping, traction_ratio
 from offroad_mpc.sim.simulate import Trajectory
 
 OPTIMUM = "optimum"
@@ -47,6 +47,16 @@ class RunSummary:
     longest_stall_s: float | None
     practicable: bool
     energy_balance_residual: float
+    ground: str = "rigid"
+    """The road's ground(s), comma separated."""
+    peak_slip: float | None = None
+    """Largest slip magnitude in the window (0 on the rigid ground; None for the optimum)."""
+    slip_energy_J: float | None = None
+    """Energy dissipated by slip in the window, all driven wheels [J]."""
+    wheels_spun: bool = False
+    """The wheels spun: driving slip beyond the peak of the ground's friction curve."""
+    wheels_locked: bool = False
+    """The wheels locked (or nearly): braking slip beyond the peak."""
     energy_balance_J: dict[str, float] = field(default_factory=dict)
     window_s: float | None = None
     controller: dict[str, Any] = field(default_factory=dict)
@@ -134,7 +144,14 @@ def summarize(trajectory: Trajectory, settings: SimulationSettings | None = None
     total_power = p.motor_count * sig["input_power_per_motor_W"]
     balance = energy_balance(trajectory)
     traction = traction_ratio(trajectory, sig)
-    slipping = traction[1 : window_end + 1] > 1.0
+    spinning, locked = slipping(trajectory, sig)
+    inside = slice(1, window_end + 1)
+    if plant.slip:
+        # slipping: beyond the peak of the friction curve (the wheel runs away to spin or lock)
+        beyond = spinning[inside] | locked[inside]
+    else:
+        # rigid: where the tangential force exceeds the adhesion of the warning ground
+        beyond = traction[inside] > 1.0
     voltage = sig["armature_voltage_V"][: window_end + 1]
     duration = float(t[window_end]) if t[window_end] > 0 else 1.0
     variation = float(np.sum(np.abs(np.diff(voltage))) / duration)
@@ -153,9 +170,14 @@ def summarize(trajectory: Trajectory, settings: SimulationSettings | None = None
         final_position_m=float(sig["position_m"][window_end]),
         saturation_time_s=saturation_time,
         voltage_variation_V_per_s=variation,
-        slip_warning=bool(slipping.any()),
-        slip_time_s=float(np.sum(slipping) * step),
+        slip_warning=bool(beyond.any()),
+        slip_time_s=float(np.sum(beyond) * step),
         max_traction_over_adhesion=float(np.max(traction[: window_end + 1])),
+        ground=",".join(dict.fromkeys(plant.terrain.ground_names)),
+        peak_slip=float(np.max(np.abs(sig["slip"][: window_end + 1]))),
+        slip_energy_J=float(sig["slip_energy_J"][window_end]),
+        wheels_spun=bool(spinning[inside].any()),
+        wheels_locked=bool(locked[inside].any()),
         stalled=bool(stalled),
         longest_stall_s=stall_span,
         practicable=bool(crossed and not stalled and max_speed <= settings.speed_limit_mps),
