@@ -77,3 +77,30 @@ def motor_current_model(params: RobotParams, inertia_kg_m2: float | None = None)
     model = result.model
     return PorterBradshaw(StateSpace(model.A, model.B, model.C, np.zeros_like(model.D), None,
                                      model.state_names, model.input_names, model.output_names), result.B2)
+
+
+def with_traction_outputs(model: StateSpace, params: RobotParams) -> StateSpace:
+    """The MPC-V model with the traction limit as two outputs (issue 16).
+
+    The tangential force a driven wheel must transmit, ``F = F_static + m_v (r/i) dw/dt`` with
+    ``dw/dt = (K I - b w - T_mech) / J_eff`` (:func:`offroad_mpc.physics.laws.required_contact_force_N`),
+    is linear in the states and the load torque; the known parts along the horizon (``F_static`` and
+    the limit ``F_max = (1 - margin) mu_peak N_d`` at each planned position) enter as two measured
+    disturbances, ``F_static - F_max`` and ``F_static + F_max``, so that the outputs
+    ``F - F_max <= 0`` and ``F + F_max >= 0`` have fixed bounds. States [w, I]; inputs [V_a, T_mech,
+    V_brush, F_static - F_max, F_static + F_max]; outputs [w, I, F - F_max, F + F_max].
+    """
+    p = params
+    J = p.effective_inertia_kg_m2
+    K, b = p.torque_constant_Nm_per_A, p.damping_Nm_s_per_rad
+    scale = p.mass_factor * p.mass_kg / p.motor_count * p.wheel_radius_m / p.gear_ratio / J  # m_v (r/i) / J_eff
+    force = np.array([-scale * b, scale * K])
+    B = np.hstack([model.B, np.zeros((2, 2))])
+    C = np.vstack([model.C, force, force])
+    D = np.zeros((4, 5))
+    D[:2, :3] = model.D
+    D[2, 1] = D[3, 1] = -scale
+    D[2, 3] = D[3, 4] = 1.0
+    return StateSpace(model.A, B, C, D, model.dt, state_names=model.state_names,
+                      input_names=(*model.input_names, "static_force_minus_traction", "static_force_plus_traction"),
+                      output_names=(*model.output_names, "contact_force_over_traction", "contact_force_under_traction"))

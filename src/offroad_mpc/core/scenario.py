@@ -184,6 +184,10 @@ class PlanningSettings(BaseModel):
 
     dx_m: float = Field(0.02, gt=0, le=1, description="position step")
     dv_mps: float = Field(0.02, gt=0, le=1, description="speed step")
+    traction_margin: float = Field(
+        0.15, ge=0, lt=1,
+        description="share of the adhesion plans leave unused on slip grounds: no planned step needs more tangential "
+                    "force than (1 - margin) mu_peak N_d (the quasi-static plan omits the wheel's inertia and slip)")
 
 
 class Scenario(BaseModel):

@@ -359,7 +359,7 @@ def advance(
         static = laws.static_wheel_torque_Nm(p[P_G_OVER_N], p[P_F], sin_e, cos_e, laws.regularised_sign(v_e, p[P_VEPS]))
         log[r, VEHICLE_SPEED] = v_e
         log[r, SLIP] = 0.0
-        log[r, CONTACT_FORCE] = static + p[P_MV] * acceleration
+        log[r, CONTACT_FORCE] = laws.required_contact_force_N(static, p[P_MV], acceleration)
         log[r, VEHICLE_ACCELERATION] = acceleration
         for j in range(N_ENERGIES):
             log[r, FIRST_ENERGY + j] = energies[j]

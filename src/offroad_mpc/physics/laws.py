@@ -36,6 +36,8 @@ Wheel-ground contact with slip (issue 16; the ``rigid`` ground keeps the laws ab
     T_c    = (r / i) [g F_static + (F - F_static)]           shaft torque of the contact force: the
              gearbox factor on the static share (the rigid plant's rule), the dynamic share loss-free
     P_slip = F (v_w - v)                                     slip loss (never negative)
+    F_req  = F_static + m_v dv/dt                            force a no-slip motion needs (planners:
+             |F_req| <= (1 - margin) mu_peak N_d)
 """
 
 from __future__ import annotations
@@ -241,6 +243,20 @@ def contact_shaft_torque_Nm(contact_force_N: float, static_force_N: float, facto
     the vehicle inertia folded into ``J_eff``: the no-slip limit.
     """
     return radius_over_ratio * (factor * static_force_N + (contact_force_N - static_force_N))
+
+
+@njit(cache=True)
+def required_contact_force_N(static_force_N: float, vehicle_mass_kg: float, acceleration_mps2: float) -> float:
+    """Tangential force a driven wheel must transmit for the vehicle's motion without slip,
+    ``F = F_static + m_v dv/dt`` [N]: grade and rolling resistance (``F_static``) and the vehicle's
+    inertial force (``m_v``: its mass per driven wheel, the wheel's own inertia excluded)."""
+    return static_force_N + vehicle_mass_kg * acceleration_mps2
+
+
+@njit(cache=True)
+def traction_limit_N(peak_friction: float, normal_load_N: float, margin: float) -> float:
+    """The tangential force a plan may ask of the contact, ``(1 - margin) mu_peak N_d`` [N]."""
+    return (1.0 - margin) * tangential_force_N(peak_friction, normal_load_N)
 
 
 @njit(cache=True)

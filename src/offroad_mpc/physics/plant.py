@@ -276,7 +276,7 @@ class Plant:
         log[0, LOAD_TORQUE] = float(self.load_torque(slope, 0.0))
         acceleration = p[integrator.P_R_OVER_I] * laws.shaft_acceleration(0.0, 0.0, log[0, LOAD_TORQUE], p[integrator.P_K],
                                                                            p[integrator.P_B], p[integrator.P_J])
-        log[0, CONTACT_FORCE] = grade + p[integrator.P_MV] * acceleration
+        log[0, CONTACT_FORCE] = laws.required_contact_force_N(grade, p[integrator.P_MV], acceleration)
         log[0, VEHICLE_ACCELERATION] = acceleration
 
     def kinetic_energy(self, motor_speed_rad_s: float, vehicle_speed_mps: float) -> float:

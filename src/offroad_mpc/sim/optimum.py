@@ -69,7 +69,8 @@ def _dp(scenario: Scenario, road: Terrain, settings: OptimumSettings, dx: float,
     sim = scenario.simulation
     return optimal_crossing(scenario.robot, road, window_s=sim.window, objective=settings.objective,
                             speed_limit_mps=sim.speed_limit_mps, dx_m=dx, dv_mps=dv,
-                            terminal_speed_max_mps=settings.terminal_speed_max_mps, multiplier_guess=multiplier_guess)
+                            terminal_speed_max_mps=settings.terminal_speed_max_mps, multiplier_guess=multiplier_guess,
+                            traction_margin=scenario.planning.traction_margin)
 
 
 def _track(scenario: Scenario, road: Terrain, name: str, position, speed, voltage, current) -> RunSummary:
@@ -105,7 +106,8 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
         refinement[label] = getattr(finer, key) if finer.feasible else float("nan")
     convergence = max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J"))
     collocation = collocate(scenario.robot, road, plan, scenario.simulation.window, scenario.simulation.speed_limit_mps,
-                            settings.objective, settings.collocation_mesh_factor)
+                            settings.objective, settings.collocation_mesh_factor,
+                            traction_margin=scenario.planning.traction_margin)
     tracked = {"dp_plan": _track(scenario, road, "optimum_dp_tracked", plan.position_m, plan.speed_mps, plan.voltage_V,
                                  plan.current_A)}
     if collocation.success:

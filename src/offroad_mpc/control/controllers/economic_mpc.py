@@ -37,7 +37,7 @@ import numpy as np
 from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.control.planning import transitions as tr
 from offroad_mpc.control.planning.spatial_dp import (
-    RUN_UPS_M, Objective, Road, SpatialPlanner, ValueFunction, least_multiplier, plan_legs,
+    DEFAULT_TRACTION_MARGIN, RUN_UPS_M, Objective, Road, SpatialPlanner, ValueFunction, least_multiplier, plan_legs,
 )
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.params import RobotParams
@@ -65,6 +65,7 @@ class EconomicMPC(Controller):
         window_s: float,
         replan_distance_m: float,
         name: str | None = None,
+        traction_margin: float = DEFAULT_TRACTION_MARGIN,
     ) -> None:
         if not (np.isfinite(horizon_s) and horizon_s > 0):
             raise InputError(f"economic_mpc.horizon_s = {horizon_s!r} is invalid (allowed range > 0 s)")
@@ -79,7 +80,8 @@ class EconomicMPC(Controller):
         self.window_s = float(window_s)
         self.replan_distance = float(replan_distance_m)
         # plan a little below the limit: the quasi-static plan does not see the electrical lag
-        self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps)
+        self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps,
+                                      traction_margin=traction_margin)
         self._constants = tr.robot_constants(params)
         if name:
             self.name = name
@@ -120,7 +122,8 @@ class EconomicMPC(Controller):
         level = self._level
         if level is None or level.road.position_m[-1] < rest - 1e-9 or self._level_multiplier != self.multiplier:
             length = max(rest, terrain.finish_m)
-            level_road = Road.of(Terrain.from_segments([(length, 0.0)], name="level"), 0.0, length, self.planner.dx)
+            level_road = Road.of(Terrain.from_segments([(length, 0.0)], name="level", ground=terrain.grounds[-1]), 0.0,
+                                 length, self.planner.dx)
             self._level = level = self.planner.values(level_road, self.multiplier)
             self._level_multiplier = self.multiplier
         # the level road's value at the position with ``rest`` still to go, between its nodes
@@ -138,7 +141,7 @@ class EconomicMPC(Controller):
             legs = plan_legs(self.planner, terrain, run_up)
             if legs is not None:
                 self.phase, self.run_up_m = "run_up", run_up
-                level = Terrain.from_segments([(run_up, 0.0)], name="run-up")
+                level = Terrain.from_segments([(run_up, 0.0)], name="run-up", ground=terrain.grounds[0])
                 self._run_up_value = self.planner.values(Road.of(level, 0.0, run_up, self.planner.dx),
                                                          terminal_speed_max_mps=0.0)
                 self._replan(measurement, preview, terrain, start=-run_up, end=end, check_deadline=False)
@@ -246,20 +249,30 @@ class EconomicMPC(Controller):
         road = value.road
         p = self.params
         j = int(np.searchsorted(road.position_m, x + 1e-9))
+        peaks, rollings = road.grounds()
         if j >= len(road.position_m):  # beyond the road's end: coast
-            return self._voltage(0.0, measurement, tr.load_torque(self._constants, 0.0), sign)
-        slope = road.slope_rad[j - 1] if j > 0 else road.slope_rad[0]
+            load = self.planner.step_limits(0.0, peaks[-1], rollings[-1])[0]
+            return self._voltage(0.0, measurement, load, sign)
+        step = j - 1 if j > 0 else 0
+        slope = road.slope_rad[step]
         ds = road.position_m[j] - x
-        if ds < 0.25 * self.planner.dx and j + 1 < len(road.position_m) and road.slope_rad[j] == slope:
+        same_ground = j + 1 < len(road.position_m) and peaks[j] == peaks[step] and (
+            rollings[j] == rollings[step] or (np.isnan(rollings[j]) and np.isnan(rollings[step])))
+        if ds < 0.25 * self.planner.dx and same_ground and road.slope_rad[j] == slope:
             j += 1  # a step too short to steer: plan to the next node
             ds = road.position_m[j] - x
-        load = tr.load_torque(self._constants, slope)
-        best, control, kind = self.planner.best_control(value, j, slope, ds, v)
+        ground = (peaks[step], rollings[step])
+        load, static, grip = self.planner.step_limits(slope, *ground)
+        best, control, kind = self.planner.best_control(value, j, slope, ds, v, *ground)
         if not np.isfinite(best):
             self.infeasible_steps += 1
-            lower, upper = tr.current_bounds(self._constants, load, ds, v, self.planner.speed_limit)
-            if np.isnan(lower):  # too fast to keep the limit: brake as hard as the converter can
-                return -p.voltage_limit_V
+            lower, upper = tr.current_bounds(self._constants, load, ds, v, self.planner.speed_limit, static, grip)
+            if np.isnan(lower):
+                if not np.isfinite(grip):  # too fast to keep the limit: brake as hard as the converter can
+                    return -p.voltage_limit_V
+                # on a slip ground, as hard as the traction allows (harder locks the wheels)
+                braking = tr.current_for_force(self._constants, load, static, self._constants[tr.C_RATIO] * v, -grip)
+                return self._voltage(max(braking, -p.current_limit_A), measurement, load, sign)
             return self._voltage(upper, measurement, load, sign)  # too slow: the strongest acceleration allowed
         if kind == 1:
             return float(control)  # the converter's limit held

@@ -37,6 +37,7 @@ from offroad_mpc.control.motor_models import (
     level_road_current,
     motor_current_model,
     motor_voltage_model,
+    with_traction_outputs,
 )
 from offroad_mpc.control.mpc import Constraints, MPCController, MPCModel, Weights
 from offroad_mpc.core.errors import InputError
@@ -82,16 +83,57 @@ def _plan_positions(position_m, motor_speeds, ratio, period_s, out):
         out[k + 1] = position_m + travelled
 
 
-class TerrainLoadPreview:
-    """The load torque along a planned speed profile, from the road map."""
+@njit(cache=True)
+def _plan_grip(positions, motor_speeds, edges, sines, cosines, rolling, peaks, weight, driven_weight, radius,
+               gear_ratio, efficiency, margin, loads, upper, lower):
+    """On a slip ground, along a plan: the load torque with each ground's rolling resistance and the
+    traction offsets ``F_static -+ F_max`` of :func:`offroad_mpc.control.motor_models.with_traction_outputs`."""
+    for k in range(positions.shape[0]):
+        j = np.searchsorted(edges, positions[k], side="right")
+        direction = laws.regularised_sign(motor_speeds[k], 0.0)
+        static = laws.static_wheel_torque_Nm(weight, rolling[j], sines[j], cosines[j], direction)
+        loads[k] = laws.shaft_load_torque_Nm(static * radius, direction, efficiency, gear_ratio)
+        limit = laws.traction_limit_N(peaks[j], laws.normal_load_N(driven_weight, cosines[j]), margin)
+        upper[k] = static - limit
+        lower[k] = static + limit
 
-    def __init__(self, params: RobotParams, period_s: float) -> None:
+
+class TerrainLoadPreview:
+    """The load torque along a planned speed profile, from the road map (and on a slip ground the
+    traction offsets along it)."""
+
+    def __init__(self, params: RobotParams, period_s: float, traction_margin: float = 0.0) -> None:
         self.params = params
         self.period_s = period_s
         self.ratio = params.wheel_radius_m / params.gear_ratio
+        self.traction_margin = float(traction_margin)
         p = params
         self._load_terms = (p.weight_N * p.wheel_radius_m / p.motor_count, p.rolling_resistance, p.gear_ratio,
                             p.gearbox_efficiency)
+        self._grounds_of: tuple[int, tuple] | None = None
+
+    def _ground_tables(self, terrain) -> tuple:
+        """Padded per-segment tables of a slip road (sines, cosines, rolling resistance, peak friction)."""
+        if self._grounds_of is None or self._grounds_of[0] != id(terrain):
+            _, slopes = terrain.slope_table()
+            padded = terrain.padded_grounds()
+            rolling = np.array([g.rolling_resistance_for(self.params.rolling_resistance) for g in padded])
+            peaks = np.array([laws.burckhardt_peak(g.c1, g.c2, g.c3)[1] for g in padded])
+            self._grounds_of = (id(terrain), (np.sin(slopes), np.cos(slopes), rolling, peaks))
+        return self._grounds_of[1]
+
+    def loads_and_grip(self, measurement: Measurement, preview: Preview, motor_speeds: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """On a slip road: T_mech and the traction offsets ``(F_static - F_max, F_static + F_max)`` at k..k+p."""
+        p = self.params
+        speeds = np.ascontiguousarray(motor_speeds, dtype=float)
+        positions = self.positions(measurement.position_m, speeds)
+        loads, upper, lower = (np.empty(speeds.shape[0]) for _ in range(3))
+        sines, cosines, rolling, peaks = self._ground_tables(preview.terrain)
+        _plan_grip(positions, speeds, preview.terrain.edges_m, sines, cosines, rolling, peaks, p.weight_N / p.motor_count,
+                   p.driven_weight_share * p.weight_N / p.motor_count, p.wheel_radius_m, p.gear_ratio,
+                   p.gearbox_efficiency, self.traction_margin, loads, upper, lower)
+        return loads, upper, lower
 
     def positions(self, position_m: float, motor_speeds: np.ndarray) -> np.ndarray:
         """Positions at the sample instants k..k+p of a plan of motor speeds w(k)..w(k+p)."""
@@ -132,7 +174,10 @@ class PreviewMPCDesign:
     mv_weight: float
     mv_limit: float
     mv_target: float
-    references: tuple[float, float]
+    references: tuple[float, ...]
+    measured_outputs: tuple[int, ...] | None = None
+    traction_margin: float | None = None
+    """Set: the traction limit is a soft output constraint (:func:`with_traction_outputs`) with this margin."""
 
 
 class PreviewMPC(Controller):
@@ -165,18 +210,26 @@ class PreviewMPC(Controller):
         self.move_tolerance = 1e-4 * design.mv_limit  # 0.43 mV for MPC-V, 0.8 mA for MPC-I
         model = MPCModel.create(design.model, sample_time=self.period_s, manipulated=list(design.manipulated),
                                 measured_disturbances=list(design.measured_disturbances),
-                                unmeasured_disturbances=list(design.unmeasured_disturbances))
-        y_min = [-np.inf, -np.inf]
+                                unmeasured_disturbances=list(design.unmeasured_disturbances),
+                                measured_outputs=None if design.measured_outputs is None else list(design.measured_outputs))
+        outputs = len(design.output_weights)
+        y_min, y_max = [-np.inf] * outputs, [np.inf] * outputs
         y_min[design.speed_output] = 0.0
-        ecr = [0.0, 0.0]
-        ecr[design.speed_output] = 1.0
+        min_ecr, max_ecr = [0.0] * outputs, [0.0] * outputs
+        min_ecr[design.speed_output] = 1.0
+        self.traction = design.traction_margin is not None
+        upper = {}
+        if self.traction:  # F - F_max <= 0 and F + F_max >= 0, soft (ECR 1: as the speed's bound)
+            y_max[2], max_ecr[2] = 0.0, 1.0
+            y_min[3], min_ecr[3] = 0.0, 1.0
+            upper = {"y_max": y_max, "y_max_ecr": max_ecr}
         self.mpc = MPCController(
             model, prediction_horizon=self.horizon, control_horizon=self.horizon if control_horizon is None else control_horizon,
             weights=Weights(outputs=list(design.output_weights), inputs=design.mv_weight, input_rates=0.0),
-            constraints=Constraints(u_min=-design.mv_limit, u_max=design.mv_limit, y_min=y_min, y_min_ecr=ecr),
+            constraints=Constraints(u_min=-design.mv_limit, u_max=design.mv_limit, y_min=y_min, y_min_ecr=min_ecr, **upper),
             solver=solver,
         )
-        self.loads = TerrainLoadPreview(params, self.period_s)
+        self.loads = TerrainLoadPreview(params, self.period_s, design.traction_margin or 0.0)
         self.reference = np.array(design.references)
         self.last_info = None
         self.preview_iterations_used: list[int] = []
@@ -203,8 +256,19 @@ class PreviewMPC(Controller):
         return np.array([chi, measurement.motor_speed_rad_s])
 
     def _solve(self, y: np.ndarray, loads: np.ndarray, commit: bool):
-        return self.mpc.step(measured_outputs=y, reference=self.reference, measured_disturbance=loads[:, None],
+        disturbance = loads if loads.ndim == 2 else loads[:, None]
+        return self.mpc.step(measured_outputs=y, reference=self.reference, measured_disturbance=disturbance,
                              input_target=self.design.mv_target, commit=commit)
+
+    def _previewed(self, measurement: Measurement, preview: Preview, speeds: np.ndarray) -> np.ndarray:
+        """The measured disturbances along a plan: T_mech (and with the traction outputs their offsets)."""
+        if self.traction and preview.road_indexing == "position":
+            return np.column_stack(self.loads.loads_and_grip(measurement, preview, speeds))
+        loads, _ = self.loads.loads(measurement, preview, speeds)
+        if self.traction:  # time-indexed road: no traction limit (offsets far outside)
+            far = 1e9
+            return np.column_stack([loads, np.full(len(loads), -far), np.full(len(loads), far)])
+        return loads
 
     def step(self, measurement: Measurement, preview: Preview) -> float:
         y = self.measured_outputs(measurement)
@@ -213,14 +277,17 @@ class PreviewMPC(Controller):
         if not self.use_preview:
             present = static_load_torque(self.params, np.array(preview.slope_at_positions(np.array([measurement.position_m]))[0]),
                                          np.array(measurement.motor_speed_rad_s))
-            move, info = self._solve(y, np.full(p + 1, float(present)), True)
+            held = np.full(p + 1, float(present))
+            if self.traction:
+                held = self._previewed(measurement, preview, np.full(p + 1, measurement.motor_speed_rad_s))[:1].repeat(p + 1, 0)
+            move, info = self._solve(y, held, True)
             self.last_info = info
             return float(move[0])
         speeds = np.full(p + 1, measurement.motor_speed_rad_s)
         if self.last_info is not None:
             planned = self.last_info.predicted_outputs[:, speed_output]  # start from the previous plan, shifted
             speeds = np.concatenate([[measurement.motor_speed_rad_s], planned[1:], planned[-1:]])
-        loads, _ = self.loads.loads(measurement, preview, speeds)
+        loads = self._previewed(measurement, preview, speeds)
         converged = False
         previous_move = None
         solve_time = 0.0
@@ -228,7 +295,7 @@ class PreviewMPC(Controller):
             _, trial = self._solve(y, loads, False)
             solve_time += trial.solve_time_s
             planned = np.concatenate([[measurement.motor_speed_rad_s], trial.predicted_outputs[:, speed_output]])
-            planned_loads, _ = self.loads.loads(measurement, preview, planned)
+            planned_loads = self._previewed(measurement, preview, planned)
             # Agreement: the plan meets the loads it was computed with, or the move to apply no
             # longer changes. Only the first move is applied, and plans that differ only in when
             # they meet a slope edge far ahead can alternate for ever (a 2-cycle) with the same
@@ -244,7 +311,7 @@ class PreviewMPC(Controller):
             # damped fixed-point step: plans that react to the load they are given tend to
             # overshoot (brake later -> faster -> the drop comes earlier -> brake earlier ...)
             speeds = self.relaxation * planned + (1.0 - self.relaxation) * speeds
-            loads, _ = self.loads.loads(measurement, preview, speeds)
+            loads = self._previewed(measurement, preview, speeds)
         self.mpc.commit(trial)
         self.step_solve_times.append(solve_time)
         self.preview_iterations_used.append(used)
@@ -272,16 +339,28 @@ class PreviewMPC(Controller):
             "step_solve_time_max_ms": float(np.max(self.step_solve_times) * 1e3) if self.step_solve_times else None,
             "relaxation": self.relaxation,
             "qp_solver": self.mpc.solver_name,
+            "traction_margin": d.traction_margin,
         }
 
 
-def mpc_voltage_design(params: RobotParams, weights: tuple[float, float, float]) -> PreviewMPCDesign:
-    """Thesis MPC-V (2.3.3). ``weights`` = (V, w, I)."""
+def mpc_voltage_design(params: RobotParams, weights: tuple[float, float, float],
+                       traction_margin: float | None = None) -> PreviewMPCDesign:
+    """Thesis MPC-V (2.3.3). ``weights`` = (V, w, I); ``traction_margin`` set (a slip ground): the
+    traction limit as a soft output constraint on the wheel's tangential force
+    (:func:`offroad_mpc.control.motor_models.with_traction_outputs`)."""
+    references = (params.rated_motor_speed_rad_s, level_road_current(params))
+    if traction_margin is None:
+        return PreviewMPCDesign(
+            name="mpc_voltage", converter=Converter.VOLTAGE, model=motor_voltage_model(params),
+            manipulated=(0,), measured_disturbances=(1,), unmeasured_disturbances=(2,), speed_output=0,
+            output_weights=(weights[1], weights[2]), mv_weight=weights[0], mv_limit=params.voltage_limit_V,
+            mv_target=0.0, references=references,
+        )
     return PreviewMPCDesign(
-        name="mpc_voltage", converter=Converter.VOLTAGE, model=motor_voltage_model(params),
-        manipulated=(0,), measured_disturbances=(1,), unmeasured_disturbances=(2,), speed_output=0,
-        output_weights=(weights[1], weights[2]), mv_weight=weights[0], mv_limit=params.voltage_limit_V, mv_target=0.0,
-        references=(params.rated_motor_speed_rad_s, level_road_current(params)),
+        name="mpc_voltage", converter=Converter.VOLTAGE, model=with_traction_outputs(motor_voltage_model(params), params),
+        manipulated=(0,), measured_disturbances=(1, 3, 4), unmeasured_disturbances=(2,), speed_output=0,
+        output_weights=(weights[1], weights[2], 0.0, 0.0), mv_weight=weights[0], mv_limit=params.voltage_limit_V,
+        mv_target=0.0, references=(*references, 0.0, 0.0), measured_outputs=(0, 1), traction_margin=float(traction_margin),
     )
 
 
@@ -301,9 +380,9 @@ class MPCVoltage(PreviewMPC):
     def __init__(self, params: RobotParams, horizon: int, period_s: float,
                  weights: tuple[float, float, float], preview: bool = True,
                  preview_iterations: int = 4, control_horizon: int | list[int] | None = None,
-                 solver: str = "auto") -> None:
-        super().__init__(params, mpc_voltage_design(params, weights), horizon, period_s, preview, preview_iterations,
-                         control_horizon, solver)
+                 solver: str = "auto", traction_margin: float | None = None) -> None:
+        super().__init__(params, mpc_voltage_design(params, weights, traction_margin), horizon, period_s, preview,
+                         preview_iterations, control_horizon, solver)
 
 
 class MPCCurrent(PreviewMPC):

@@ -193,9 +193,11 @@ def _mpc_voltage(scenario: Scenario, values: dict[str, Any]) -> Controller:
     if s.blocking_steps > 1:
         whole, rest = divmod(s.horizon_steps, s.blocking_steps)
         blocks = [s.blocking_steps] * whole + ([rest] if rest else [])
+    # on a slip ground the traction limit is a soft output constraint (the rigid ground: the thesis's MPC-V)
+    traction = None if scenario.build_terrain().rigid else scenario.planning.traction_margin
     return MPCVoltage(scenario.robot, s.horizon_steps, scenario.simulation.control_period_s,
                       (s.weight_voltage, s.weight_speed, s.weight_current), s.preview, s.preview_iterations,
-                      control_horizon=blocks, solver=s.qp_solver)
+                      control_horizon=blocks, solver=s.qp_solver, traction_margin=traction)
 
 
 def _mpc_current(scenario: Scenario, values: dict[str, Any]) -> Controller:
@@ -209,6 +211,7 @@ def _economic_mpc(scenario: Scenario, values: dict[str, Any]) -> Controller:
     sim = scenario.simulation
     return EconomicMPC(scenario.robot, s.horizon_s, s.objective, sim.speed_limit_mps, period_s=sim.control_period_s,
                        dx_m=scenario.planning.dx_m, dv_mps=scenario.planning.dv_mps,
+                       traction_margin=scenario.planning.traction_margin,
                        speed_margin_mps=s.speed_margin_mps, window_s=sim.window, replan_distance_m=s.replan_distance_m)
 
 

@@ -25,6 +25,11 @@ Each interval has Radau IIA collocation of degree 3. The nonsmooth terms ``|V|``
 smoothed (``sqrt(V^2 + eps^2)``, ``(sqrt((z+1)^2 + d^2) - sqrt((z-1)^2 + d^2)) / 2``); the
 solve is repeated with the smoothing divided by ten to show that the optimum does not depend on
 it. The initial guess is the DP's plan.
+
+On a slip ground each interval takes the rolling resistance of the ground at its middle, and the
+tangential force the motion needs of a driven wheel, ``F = (W/n)(f cos(a) s(v) + sin(a)) + m_v dv/dt``,
+is bounded at every collocation point by the interval's traction ``(1 - margin) mu_peak N_d``
+(the least adhesion of the segments it touches), as the dynamic program bounds it.
 """
 
 from __future__ import annotations
@@ -109,6 +114,7 @@ def collocate(
     tolerance: float = 1e-8,
     max_iterations: int = 1000,
     max_seconds: float = 60.0,
+    traction_margin: float = 0.0,
 ) -> CollocationResult:
     """Optimise the full model's crossing on the mesh of the dynamic program's ``plan`` (its nodes,
     each interval split ``mesh_factor`` times), started from that plan.
@@ -121,12 +127,15 @@ def collocate(
         Re-solves with both smoothings divided by ten, each from the previous solution.
     max_iterations, max_seconds
         IPOPT's limits per solve (a solve that hits one is reported as not successful).
+    traction_margin
+        On a slip ground: the share of the adhesion left unused (the dynamic program's).
     """
     started = time.perf_counter()
     p = params
     n = p.motor_count
     ratio = p.gear_ratio / p.wheel_radius_m
     weight_radius = p.weight_N * p.wheel_radius_m / n
+    vehicle_mass = p.mass_factor * p.mass_kg / n
     tau = np.asarray(casadi.collocation_points(3, "radau"))
     degree = len(tau)
     C = _radau_matrix(tau)
@@ -141,8 +150,13 @@ def collocate(
     rise = np.diff(np.asarray(terrain.elevation_at(x_mesh[1:]), dtype=float))
     slopes = np.arcsin(np.clip(rise / h, -1.0, 1.0))
     sines, cosines = np.sin(slopes), np.cos(slopes)
-    full = np.array([laws.gearbox_factor(weight_radius * (p.rolling_resistance * c_ + s_), 1.0, p.gearbox_efficiency)
-                     for s_, c_ in zip(sines, cosines)])
+    # the ground of each interval (the first phase's too): rolling resistance and traction [N]
+    first_slope = float(terrain.slope_at(0.5 * (x_mesh[0] + x_mesh[1])))
+    rolling_all, grip_all = _interval_grounds(p, terrain, x_mesh, np.concatenate([[math.cos(first_slope)], cosines]),
+                                              traction_margin)
+    rolling, grips = rolling_all[1:], grip_all[1:]
+    full = np.array([laws.gearbox_factor(weight_radius * (f_ * c_ + s_), 1.0, p.gearbox_efficiency)
+                     for s_, c_, f_ in zip(sines, cosines, rolling)])
     w_max = ratio * speed_limit_mps
     w_min = ratio * MINIMUM_SPEED_MPS
     key = "energy_drawn_J" if objective == "energy_drawn" else "energy_J"
@@ -152,17 +166,18 @@ def collocate(
     eps_v = opti.parameter()
     delta = opti.parameter()
 
-    def rates(w, current, voltage, sine, cosine, gear_full):
-        """(dw/dt, dI/dt, power) of the full model at the given points (rows broadcast)."""
+    def rates(w, current, voltage, sine, cosine, gear_full, f):
+        """(dw/dt, dI/dt, power, tangential force) of the full model at the given points (rows broadcast)."""
         speed = w / ratio
         s = _smooth_clip(speed / p.rolling_speed_band_mps, delta)
-        wheel = weight_radius * (p.rolling_resistance * cosine * s + sine)
+        wheel = weight_radius * (f * cosine * s + sine)
         load = wheel * (1 + (gear_full - 1) * s) / p.gear_ratio  # the gearbox law, linear in s(v) in its band
         brush = p.brush_drop_fraction * _smooth_abs(voltage, eps_v) * _smooth_clip(current / p.brush_current_band_A, delta)
         acceleration = (p.torque_constant_Nm_per_A * current - p.damping_Nm_s_per_rad * w - load) / p.effective_inertia_kg_m2
         current_rate = (voltage - brush - p.armature_resistance_ohm * current - p.torque_constant_Nm_per_A * w) \
             / p.armature_inductance_H
-        return acceleration, current_rate, n * voltage * current
+        force = wheel / p.wheel_radius_m + vehicle_mass * acceleration / ratio
+        return acceleration, current_rate, n * voltage * current, force
 
     # --- the first step, from rest: time is the independent variable, the duration free
     first_count = 6
@@ -173,12 +188,13 @@ def collocate(
     start_slack = opti.variable(1, degree * first_count)
     opti.subject_to(start_nodes[:, 0] == np.zeros(4))
     opti.subject_to(duration >= 1e-4)
-    first_slope = float(terrain.slope_at(0.5 * (x_mesh[0] + x_mesh[1])))
-    first_full = laws.gearbox_factor(weight_radius * (p.rolling_resistance * math.cos(first_slope) + math.sin(first_slope)),
+    first_full = laws.gearbox_factor(weight_radius * (rolling_all[0] * math.cos(first_slope) + math.sin(first_slope)),
                                      1.0, p.gearbox_efficiency)
     held = casadi.repmat(start_voltage, degree, 1).reshape((1, degree * first_count))
-    acc, irate, power = rates(start_inner[1, :], start_inner[2, :], held, math.sin(first_slope), math.cos(first_slope),
-                              first_full)
+    acc, irate, power, force = rates(start_inner[1, :], start_inner[2, :], held, math.sin(first_slope),
+                                     math.cos(first_slope), first_full, rolling_all[0])
+    if np.isfinite(grip_all[0]):
+        opti.subject_to(opti.bounded(-grip_all[0], force, grip_all[0]))
     step = duration / first_count
     derivative_of = casadi.vertcat(start_inner[1, :] / ratio, acc, irate, start_slack if objective == "energy_drawn" else power)
     for j in range(degree):
@@ -204,7 +220,12 @@ def collocate(
     opti.subject_to(states[1:, 0] == start_nodes[1:, first_count])
     held = casadi.repmat(voltage, degree, 1).reshape((1, degree * count))
     repeat = lambda values: casadi.DM(np.repeat(values, degree)).T  # noqa: E731  per collocation point
-    acc, irate, power = rates(inner[1, :], inner[2, :], held, repeat(sines), repeat(cosines), repeat(full))
+    acc, irate, power, force = rates(inner[1, :], inner[2, :], held, repeat(sines), repeat(cosines), repeat(full),
+                                     repeat(rolling))
+    limited = np.flatnonzero(np.repeat(np.isfinite(grips), degree))
+    if len(limited):
+        bound = casadi.DM(np.repeat(grips, degree)[limited]).T
+        opti.subject_to(opti.bounded(-bound, force[:, limited.tolist()], bound))
     per_metre = ratio / inner[1, :]  # dt/dx = 1/v
     derivative_of = casadi.vertcat(per_metre, acc * per_metre, irate * per_metre,
                                    (slack if objective == "energy_drawn" else power) * per_metre)
@@ -288,6 +309,25 @@ def collocate(
         intervals=int(count + first_count), smoothing=used, iterations=int(stats.get("iter_count", 0)),
         solve_time_s=time.perf_counter() - started, refined=refined,
     )
+
+
+def _interval_grounds(p: RobotParams, terrain: Terrain, x_mesh: np.ndarray, cosines: np.ndarray,
+                      margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per mesh interval: the rolling resistance of the ground at its middle and the traction
+    ``(1 - margin) mu_peak N_d`` of the least adhesive ground it touches [N] (inf: rigid)."""
+    padded = terrain.padded_grounds()
+    first = np.searchsorted(terrain.edges_m, x_mesh[:-1], side="right")
+    last = np.maximum(np.searchsorted(terrain.edges_m, x_mesh[1:], side="left"), first)
+    middle = np.searchsorted(terrain.edges_m, 0.5 * (x_mesh[:-1] + x_mesh[1:]), side="right")
+    rolling = np.array([padded[j].rolling_resistance_for(p.rolling_resistance) for j in middle])
+    driven = p.driven_weight_share * p.weight_N / p.motor_count
+    grips = np.full(len(middle), np.inf)
+    for k, (a, b) in enumerate(zip(first, last)):
+        touched = [g for g in padded[a:b + 1] if not g.rigid]
+        if touched:
+            peak = min(laws.burckhardt_peak(g.c1, g.c2, g.c3)[1] for g in touched)
+            grips[k] = laws.traction_limit_N(peak, laws.normal_load_N(driven, cosines[k]), margin)
+    return rolling, grips
 
 
 def _energies(times: np.ndarray, voltages: np.ndarray, currents: np.ndarray, motors: int) -> tuple[float, float]:

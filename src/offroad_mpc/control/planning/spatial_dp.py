@@ -39,9 +39,13 @@ from numba import njit
 from offroad_mpc.control.planning import transitions as tr
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.params import RobotParams
+from offroad_mpc.core.scenario import PlanningSettings
 from offroad_mpc.core.terrain import Terrain
+from offroad_mpc.physics import laws
 
 Objective = Literal["energy", "energy_drawn"]
+
+DEFAULT_TRACTION_MARGIN = PlanningSettings().traction_margin
 
 MODEL = "quasi-static motor (inductance dropped), held current per step, dynamic programming over position x speed"
 
@@ -86,14 +90,31 @@ class OptimalCrossing:
 
 @dataclass(frozen=True)
 class Road:
-    """A planning road: step lengths and the slope of each step (steps split at slope edges)."""
+    """A planning road: step lengths and the slope of each step (steps split at slope edges), and the
+    ground under each step: the peak of its friction curve (``inf``: the rigid ground, no traction
+    limit) and its rolling resistance (NaN: the robot's own)."""
 
     position_m: np.ndarray
     slope_rad: np.ndarray
+    peak_friction: np.ndarray | None = None
+    rolling_resistance: np.ndarray | None = None
 
     @property
     def steps_m(self) -> np.ndarray:
         return np.diff(self.position_m)
+
+    def grounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(peak_friction, rolling_resistance)`` per step, the defaults filled in."""
+        n = len(self.slope_rad)
+        peak = np.full(n, np.inf) if self.peak_friction is None else np.asarray(self.peak_friction, dtype=float)
+        rolling = np.full(n, np.nan) if self.rolling_resistance is None else np.asarray(self.rolling_resistance, dtype=float)
+        return np.ascontiguousarray(peak), np.ascontiguousarray(rolling)
+
+    def tail(self, position_m: float, j: int) -> "Road":
+        """The road from ``position_m`` inside step ``j - 1`` on."""
+        peak, rolling = self.grounds()
+        return Road(np.concatenate([[position_m], self.position_m[j:]]), self.slope_rad[j - 1:], peak[j - 1:],
+                    rolling[j - 1:])
 
     @classmethod
     def of(cls, terrain: Terrain, start_m: float, end_m: float, dx_m: float) -> "Road":
@@ -133,7 +154,18 @@ class Road:
         if spans.any():
             rise = np.diff(np.asarray(terrain.elevation_at(nodes), dtype=float))
             slopes = np.where(spans, np.arcsin(np.clip(rise / np.diff(nodes), -1.0, 1.0)), slopes)
-        return cls(nodes, slopes)
+        if terrain.rigid:
+            return cls(nodes, slopes)
+        # the ground of each step: the least adhesion of the segments it touches, the rolling
+        # resistance of the ground at its middle
+        padded = terrain.padded_grounds()
+        peaks = np.array([laws.burckhardt_peak(g.c1, g.c2, g.c3)[1] for g in padded])
+        rollings = np.array([np.nan if g.rolling_resistance is None else g.rolling_resistance for g in padded])
+        first = np.searchsorted(terrain.edges_m, nodes[:-1], side="right")
+        last = np.maximum(np.searchsorted(terrain.edges_m, nodes[1:], side="left"), first)
+        peak = np.array([peaks[a:b + 1].min() for a, b in zip(first, last)])
+        middle = np.searchsorted(terrain.edges_m, midpoints, side="right")
+        return cls(nodes, slopes, peak, rollings[middle])
 
 
 @njit(cache=True)
@@ -184,22 +216,24 @@ GOLDEN = 0.3819660112501051
 
 
 @njit(cache=True)
-def _best_control(c, load, ds, v_a, v_max, count, refinements, drawn_only, multiplier, nxt, speeds, dv, lo, lv, hi, hv):
+def _best_control(c, load, static, grip, ds, v_a, v_max, count, refinements, drawn_only, multiplier, nxt, speeds, dv, lo,
+                  lv, hi, hv):
     """``(cost-to-go, control, kind)`` of the best step from ``v_a``: the voltage limits held
     (``kind`` 1, control in V: the exact strongest acceleration and braking), and held currents
     (``kind`` 0, control in A): ``count`` evenly spaced over the admissible interval with its
     ends, coasting, holding the speed, those that end on a grid node, then a golden-section search
-    of ``refinements`` steps around the best. ``(inf, nan, 0)`` when none is admissible."""
+    of ``refinements`` steps around the best, all within the traction ``grip`` (``static``: the
+    step's static force). ``(inf, nan, 0)`` when none is admissible."""
     args = (drawn_only, multiplier, nxt, speeds, dv, lo, lv, hi, hv)
     # the converter's limits held over the step: the exact strongest acceleration and braking
     best_voltage, best_at_voltage = np.nan, np.inf
     for voltage in (c[tr.C_VOLTAGE_LIMIT], -c[tr.C_VOLTAGE_LIMIT]):
-        v_b, dt, energy, drawn, _ = tr.transition_at_voltage(c, load, ds, v_a, voltage, v_max)
+        v_b, dt, energy, drawn, _ = tr.transition_at_voltage(c, load, ds, v_a, voltage, v_max, static, grip)
         if not np.isnan(v_b):
             value = (drawn if drawn_only else energy) + multiplier * dt + _interpolate(nxt, speeds, dv, lo, lv, hi, hv, v_b)
             if value < best_at_voltage:
                 best_at_voltage, best_voltage = value, voltage
-    lower, upper = tr.current_bounds(c, load, ds, v_a, v_max)
+    lower, upper = tr.current_bounds(c, load, ds, v_a, v_max, static, grip)
     if np.isnan(lower):
         if np.isfinite(best_at_voltage):
             return best_at_voltage, best_voltage, 1
@@ -264,12 +298,12 @@ def _best_control(c, load, ds, v_a, v_max, count, refinements, drawn_only, multi
 
 
 @njit(cache=True)
-def _extreme_end_speed(c, load, ds, v_a, v_max, accelerate):
+def _extreme_end_speed(c, load, static, grip, ds, v_a, v_max, accelerate):
     """End speed of the strongest acceleration (or braking) from ``v_a``: the better of the
     voltage limit held and the extreme admissible held current; NaN if neither is admissible."""
     limit = c[tr.C_VOLTAGE_LIMIT] if accelerate else -c[tr.C_VOLTAGE_LIMIT]
-    best = tr.transition_at_voltage(c, load, ds, v_a, limit, v_max)[0]
-    lower, upper = tr.current_bounds(c, load, ds, v_a, v_max)
+    best = tr.transition_at_voltage(c, load, ds, v_a, limit, v_max, static, grip)[0]
+    lower, upper = tr.current_bounds(c, load, ds, v_a, v_max, static, grip)
     if not np.isnan(lower):
         held = tr.transition(c, load, ds, v_a, upper if accelerate else lower)[0]
         if np.isnan(best) or (not np.isnan(held) and ((held > best) if accelerate else (held < best))):
@@ -278,14 +312,14 @@ def _extreme_end_speed(c, load, ds, v_a, v_max, accelerate):
 
 
 @njit(cache=True)
-def _boundary_speed(c, load, ds, target, v_max, strongest):
+def _boundary_speed(c, load, static, grip, ds, target, v_max, strongest):
     """Speed at the start of a step from which the strongest acceleration (``strongest``) ends
     exactly at ``target``, or the strongest braking does; by bisection (the end speed of either
     grows with the start speed)."""
     low, high = 0.0, v_max
     for _ in range(60):
         middle = 0.5 * (low + high)
-        v_b = _extreme_end_speed(c, load, ds, middle, v_max, strongest)
+        v_b = _extreme_end_speed(c, load, static, grip, ds, middle, v_max, strongest)
         if np.isnan(v_b):
             if strongest:
                 low = middle
@@ -300,8 +334,8 @@ def _boundary_speed(c, load, ds, target, v_max, strongest):
 
 
 @njit(cache=True)
-def _backward(c, steps, slopes, speeds, dv, v_max, drawn_only, multiplier, count, refinements, terminal, terminal_low, terminal_high,
-              values, low_v, low_value, high_v, high_value):
+def _backward(c, steps, slopes, rolling, statics, grips, speeds, dv, v_max, drawn_only, multiplier, count, refinements,
+              terminal, terminal_low, terminal_high, values, low_v, low_value, high_v, high_value):
     """Fill ``values[j, i]`` (``N + 1`` x nodes) and the feasibility boundaries of every position."""
     n_steps = steps.shape[0]
     m = speeds.shape[0]
@@ -311,12 +345,13 @@ def _backward(c, steps, slopes, speeds, dv, v_max, drawn_only, multiplier, count
     high_value[n_steps] = _node_or(terminal, speeds, dv, terminal_high)
     for j in range(n_steps - 1, -1, -1):
         ds = steps[j]
-        load = tr.load_torque(c, slopes[j])
+        load = tr.load_torque(c, slopes[j], rolling[j])
+        static, grip = statics[j], grips[j]
         nxt = values[j + 1]
         lo_next, hi_next = low_v[j + 1], high_v[j + 1]
         lv_next, hv_next = low_value[j + 1], high_value[j + 1]
         for i in range(m):
-            values[j, i] = _best_control(c, load, ds, speeds[i], v_max, count, refinements, drawn_only, multiplier, nxt,
+            values[j, i] = _best_control(c, load, static, grip, ds, speeds[i], v_max, count, refinements, drawn_only, multiplier, nxt,
                                          speeds, dv, lo_next, lv_next, hi_next, hv_next)[0]
         # the feasible interval at j: the slowest start that still reaches lo_next by accelerating
         # as hard as allowed, the fastest that still brakes down to hi_next
@@ -326,17 +361,17 @@ def _backward(c, steps, slopes, speeds, dv, v_max, drawn_only, multiplier, count
             values[j, :] = np.inf
             continue
         low = 0.0
-        reach = _extreme_end_speed(c, load, ds, 0.0, v_max, True)
+        reach = _extreme_end_speed(c, load, static, grip, ds, 0.0, v_max, True)
         if np.isnan(reach) or reach < lo_next:
-            low = _boundary_speed(c, load, ds, lo_next, v_max, True)
+            low = _boundary_speed(c, load, static, grip, ds, lo_next, v_max, True)
         high = v_max
-        slowest = _extreme_end_speed(c, load, ds, v_max, v_max, False)
+        slowest = _extreme_end_speed(c, load, static, grip, ds, v_max, v_max, False)
         if np.isnan(slowest) or slowest > hi_next:
-            high = _boundary_speed(c, load, ds, hi_next, v_max, False)
+            high = _boundary_speed(c, load, static, grip, ds, hi_next, v_max, False)
         low_v[j], high_v[j] = low, high
-        low_value[j] = _best_control(c, load, ds, low, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
+        low_value[j] = _best_control(c, load, static, grip, ds, low, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
                                      dv, lo_next, lv_next, hi_next, hv_next)[0]
-        high_value[j] = _best_control(c, load, ds, high, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
+        high_value[j] = _best_control(c, load, static, grip, ds, high, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
                                       dv, lo_next, lv_next, hi_next, hv_next)[0]
         for i in range(m):
             if speeds[i] < low * (1.0 - 1e-9) - SPEED_TOLERANCE or speeds[i] > high * (1.0 + 1e-9) + SPEED_TOLERANCE:
@@ -352,8 +387,8 @@ def _node_or(values, speeds, dv, v):
 
 
 @njit(cache=True)
-def _forward(c, steps, slopes, speeds, dv, v_max, drawn_only, multiplier, count, refinements, values, low_v, low_value, high_v,
-             high_value, v0, out_speed, out_time, out_current, out_voltage, out_energy, out_drawn):
+def _forward(c, steps, slopes, rolling, statics, grips, speeds, dv, v_max, drawn_only, multiplier, count, refinements, values,
+             low_v, low_value, high_v, high_value, v0, out_speed, out_time, out_current, out_voltage, out_energy, out_drawn):
     """The plan from speed ``v0`` at the first position; returns False where no control is admissible."""
     n_steps = steps.shape[0]
     v = v0
@@ -361,14 +396,15 @@ def _forward(c, steps, slopes, speeds, dv, v_max, drawn_only, multiplier, count,
     out_time[0] = 0.0
     for j in range(n_steps):
         ds = steps[j]
-        load = tr.load_torque(c, slopes[j])
-        best, control, kind = _best_control(c, load, ds, v, v_max, count, refinements, drawn_only, multiplier,
+        load = tr.load_torque(c, slopes[j], rolling[j])
+        best, control, kind = _best_control(c, load, statics[j], grips[j], ds, v, v_max, count, refinements, drawn_only, multiplier,
                                             values[j + 1], speeds, dv, low_v[j + 1], low_value[j + 1], high_v[j + 1],
                                             high_value[j + 1])
         if not np.isfinite(best):
             return False
         if kind == 1:
-            v_b, dt, energy, drawn, mean_current = tr.transition_at_voltage(c, load, ds, v, control, v_max)
+            v_b, dt, energy, drawn, mean_current = tr.transition_at_voltage(c, load, ds, v, control, v_max, statics[j],
+                                                                            grips[j])
             out_current[j] = mean_current
             out_voltage[j] = control
         else:
@@ -430,10 +466,13 @@ class SpatialPlanner:
         Intervals of the even sampling of each node's admissible currents (ends included).
     refinements
         Golden-section steps around the best sample (each shrinks the bracket by 0.618).
+    traction_margin
+        Share of the adhesion a plan leaves unused on a slip ground: no step asks more tangential
+        force of a driven wheel than ``(1 - margin) mu_peak N_d`` (:mod:`transitions`).
     """
 
     def __init__(self, params: RobotParams, objective: Objective, speed_limit_mps: float, dx_m: float, dv_mps: float,
-                 controls: int = 12, refinements: int = 12) -> None:
+                 controls: int = 12, refinements: int = 12, traction_margin: float = DEFAULT_TRACTION_MARGIN) -> None:
         if objective not in ("energy", "energy_drawn"):
             raise InputError(f"objective = {objective!r} is invalid: 'energy' or 'energy_drawn'")
         for name, value, high in (("dx_m", dx_m, 1.0), ("dv_mps", dv_mps, 1.0), ("speed_limit_mps", speed_limit_mps, 100.0)):
@@ -443,6 +482,9 @@ class SpatialPlanner:
             raise InputError(f"controls = {controls!r} is invalid (allowed range [2, 1000])")
         if not 0 <= refinements <= 100:
             raise InputError(f"refinements = {refinements!r} is invalid (allowed range [0, 100])")
+        if not (np.isfinite(traction_margin) and 0 <= traction_margin < 1):
+            raise InputError(f"traction_margin = {traction_margin!r} is invalid (allowed range [0, 1))")
+        self.traction_margin = float(traction_margin)
         self.params = params
         self.objective = objective
         self.dx = float(dx_m)
@@ -457,6 +499,14 @@ class SpatialPlanner:
     @property
     def drawn_only(self) -> bool:
         return self.objective == "energy_drawn"
+
+    def _step_grounds(self, road: Road) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(rolling resistance, static force, traction)`` of every step of ``road``."""
+        c = self._constants
+        peak, rolling = road.grounds()
+        statics = np.array([tr.static_force(c, a, f) for a, f in zip(road.slope_rad, rolling)])
+        grips = np.array([tr.traction(c, a, mu, self.traction_margin) for a, mu in zip(road.slope_rad, peak)])
+        return rolling, np.ascontiguousarray(statics, dtype=float), np.ascontiguousarray(grips, dtype=float)
 
     def values(self, road: Road, multiplier: float = 0.0, terminal: np.ndarray | None = None,
                terminal_speed_max_mps: float | None = None) -> ValueFunction:
@@ -475,7 +525,8 @@ class SpatialPlanner:
         high = min(high, float(self.speeds[finite[-1]]))
         values = np.empty((steps + 1, m))
         arrays = [np.empty(steps + 1) for _ in range(4)]
-        _backward(self._constants, np.ascontiguousarray(road.steps_m), np.ascontiguousarray(road.slope_rad), self.speeds,
+        _backward(self._constants, np.ascontiguousarray(road.steps_m), np.ascontiguousarray(road.slope_rad),
+                  *self._step_grounds(road), self.speeds,
                   self.dv, self.speed_limit, self.drawn_only, float(multiplier), self.controls, self.refinements, final, low, high, values,
                   arrays[0], arrays[1], arrays[2], arrays[3])
         return ValueFunction(road, float(multiplier), values, arrays[0], arrays[1], arrays[2], arrays[3])
@@ -487,7 +538,7 @@ class SpatialPlanner:
         speed, time = np.empty(steps + 1), np.empty(steps + 1)
         per_step = [np.empty(steps) for _ in range(4)]
         ok = _forward(self._constants, np.ascontiguousarray(road.steps_m), np.ascontiguousarray(road.slope_rad),
-                      self.speeds, self.dv, self.speed_limit, self.drawn_only, value.multiplier, self.controls, self.refinements,
+                      *self._step_grounds(road), self.speeds, self.dv, self.speed_limit, self.drawn_only, value.multiplier, self.controls, self.refinements,
                       value.values, value.low_speed, value.low_value, value.high_speed, value.high_value,
                       float(start_speed_mps), speed, time, *per_step)
         if not ok:
@@ -501,18 +552,28 @@ class SpatialPlanner:
         j = int(np.searchsorted(road.position_m, position_m + 1e-9))
         if j == 0 or j >= len(road.position_m):
             return None
-        tail = Road(np.concatenate([[position_m], road.position_m[j:]]), road.slope_rad[j - 1:])
+        tail = road.tail(position_m, j)
         arrays = [np.concatenate([a[j:j + 1], a[j:]]) for a in (value.values, value.low_speed, value.low_value,
                                                                value.high_speed, value.high_value)]
         return self.plan(ValueFunction(tail, value.multiplier, *arrays), speed_mps)
 
-    def best_control(self, value: ValueFunction, node: int, slope_rad: float, ds: float, speed_mps: float
-                     ) -> tuple[float, float, int]:
-        """``(cost-to-go, control, kind)`` of the best step of length ``ds`` on ``slope_rad`` from
-        ``speed_mps`` to the road's node ``node``: ``kind`` 0 a held current [A], 1 a held voltage
-        [V] (``(inf, nan, 0)`` if none is admissible)."""
-        load = tr.load_torque(self._constants, float(slope_rad))
-        return _best_control(self._constants, load, float(ds), float(speed_mps), self.speed_limit, self.controls,
+    def step_limits(self, slope_rad: float, peak_friction: float = np.inf, rolling_resistance: float = np.nan
+                    ) -> tuple[float, float, float]:
+        """``(load torque, static force, traction)`` of a step on ``slope_rad`` over a ground with
+        ``peak_friction`` and ``rolling_resistance`` (defaults: rigid, the robot's own)."""
+        c = self._constants
+        return (tr.load_torque(c, float(slope_rad), float(rolling_resistance)),
+                tr.static_force(c, float(slope_rad), float(rolling_resistance)),
+                tr.traction(c, float(slope_rad), float(peak_friction), self.traction_margin))
+
+    def best_control(self, value: ValueFunction, node: int, slope_rad: float, ds: float, speed_mps: float,
+                     peak_friction: float = np.inf, rolling_resistance: float = np.nan) -> tuple[float, float, int]:
+        """``(cost-to-go, control, kind)`` of the best step of length ``ds`` on ``slope_rad`` (over a
+        ground with ``peak_friction`` and ``rolling_resistance``, default rigid) from ``speed_mps`` to
+        the road's node ``node``: ``kind`` 0 a held current [A], 1 a held voltage [V] (``(inf, nan, 0)``
+        if none is admissible)."""
+        load, static, grip = self.step_limits(slope_rad, peak_friction, rolling_resistance)
+        return _best_control(self._constants, load, static, grip, float(ds), float(speed_mps), self.speed_limit, self.controls,
                              self.refinements, self.drawn_only, value.multiplier, value.values[node], self.speeds, self.dv,
                              value.low_speed[node], value.low_value[node], value.high_speed[node],
                              value.high_value[node])
@@ -585,7 +646,7 @@ def plan_legs(planner: SpatialPlanner, terrain: Terrain, run_up_m: float, multip
     """The plan from rest at the start with a run-up of ``run_up_m`` (0: none), None if infeasible."""
     run_up = None
     if run_up_m > 0.0:
-        level = Terrain.from_segments([(run_up_m, 0.0)], name="run-up")
+        level = Terrain.from_segments([(run_up_m, 0.0)], name="run-up", ground=terrain.grounds[0])
         run_up = planner.plan(planner.values(Road.of(level, 0.0, run_up_m, planner.dx), multiplier,
                                              terminal_speed_max_mps=0.0), 0.0)
         if run_up is None:
@@ -608,6 +669,7 @@ def optimal_crossing(
     refinements: int = 12,
     run_ups_m: tuple[float, ...] = RUN_UPS_M,
     multiplier_guess: float = 0.0,
+    traction_margin: float = DEFAULT_TRACTION_MARGIN,
 ) -> OptimalCrossing:
     """Energy-optimal crossing from rest at the start to the finish line within ``window_s``.
 
@@ -622,7 +684,7 @@ def optimal_crossing(
     """
     if not (np.isfinite(window_s) and 0 < window_s <= 1e6):
         raise InputError(f"window_s = {window_s!r} is invalid (allowed range (0, 1e6] s)")
-    planner = SpatialPlanner(params, objective, speed_limit_mps, dx_m, dv_mps, controls, refinements)
+    planner = SpatialPlanner(params, objective, speed_limit_mps, dx_m, dv_mps, controls, refinements, traction_margin)
     common = dict(objective=objective, dx_m=planner.dx, dv_mps=planner.dv, controls=planner.controls)
     legs = None
     for run_up in (0.0, *run_ups_m):

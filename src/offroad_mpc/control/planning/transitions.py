@@ -12,6 +12,13 @@ The admissible currents from a speed form one interval ``[I_lo, I_hi]`` (current
 limit at both ends of the step, speed limit at the end, not stopping inside the step), found in
 closed form (the voltage limit at the end of the step is a quadratic in the end speed).
 
+On a slip ground a step is admissible only if the tangential force it needs of the driven wheel,
+``F = F_static + m_v dv/dt`` (constant over a held-current step, monotone over a held-voltage one),
+stays within ``traction``, the plan's share of the adhesion (``(1 - margin) mu_peak N_d``; inf on the
+rigid ground): the held currents become an interval in closed form, a held voltage is checked at
+both ends of its step. The wheel's own inertia and its slip are not modelled here (the rigid
+model); the margin covers them.
+
 All physics comes from :mod:`offroad_mpc.physics.laws`; the robot's constants are packed by
 :func:`robot_constants`. The robot only moves forward here (``v >= 0``): rolling resistance and
 the gearbox follow the sign rule with a forward direction.
@@ -28,7 +35,7 @@ from offroad_mpc.core.params import RobotParams
 from offroad_mpc.physics import laws
 
 (C_WEIGHT_RADIUS, C_ROLLING, C_EFFICIENCY, C_GEAR, C_RATIO, C_DAMPING, C_INERTIA, C_TORQUE_CONSTANT, C_RESISTANCE,
- C_BRUSH, C_VOLTAGE_LIMIT, C_CURRENT_LIMIT, C_MOTORS) = range(13)
+ C_BRUSH, C_VOLTAGE_LIMIT, C_CURRENT_LIMIT, C_MOTORS, C_WEIGHT, C_DRIVEN_WEIGHT, C_VEHICLE_MASS) = range(16)
 
 TOLERANCE = 1e-9
 """Relative slack on the limits for values computed at them (a plan on the voltage limit)."""
@@ -41,14 +48,47 @@ def robot_constants(params: RobotParams) -> np.ndarray:
         p.wheel_radius_m * p.weight_N / p.motor_count, p.rolling_resistance, p.gearbox_efficiency, p.gear_ratio,
         p.gear_ratio / p.wheel_radius_m, p.damping_Nm_s_per_rad, p.effective_inertia_kg_m2, p.torque_constant_Nm_per_A,
         p.armature_resistance_ohm, p.brush_drop_fraction, p.voltage_limit_V, p.current_limit_A, float(p.motor_count),
+        p.weight_N / p.motor_count, p.driven_weight_share * p.weight_N / p.motor_count,
+        p.mass_factor * p.mass_kg / p.motor_count,
     ])
 
 
 @njit(cache=True)
-def load_torque(c: np.ndarray, slope_rad: float) -> float:
-    """Shaft load torque of forward motion on a slope (the sign rule) [N m]."""
-    wheel = laws.static_wheel_torque_Nm(c[C_WEIGHT_RADIUS], c[C_ROLLING], math.sin(slope_rad), math.cos(slope_rad), 1.0)
+def load_torque(c: np.ndarray, slope_rad: float, rolling_resistance: float = np.nan) -> float:
+    """Shaft load torque of forward motion on a slope (the sign rule) [N m]; ``rolling_resistance``:
+    the ground's ``f`` (NaN: the robot's own)."""
+    f = c[C_ROLLING] if np.isnan(rolling_resistance) else rolling_resistance
+    wheel = laws.static_wheel_torque_Nm(c[C_WEIGHT_RADIUS], f, math.sin(slope_rad), math.cos(slope_rad), 1.0)
     return laws.shaft_load_torque_Nm(wheel, 1.0, c[C_EFFICIENCY], c[C_GEAR])
+
+
+@njit(cache=True)
+def static_force(c: np.ndarray, slope_rad: float, rolling_resistance: float = np.nan) -> float:
+    """Grade and rolling resistance of forward motion on one driven wheel, ``F_static`` [N]."""
+    f = c[C_ROLLING] if np.isnan(rolling_resistance) else rolling_resistance
+    return laws.static_wheel_torque_Nm(c[C_WEIGHT], f, math.sin(slope_rad), math.cos(slope_rad), 1.0)
+
+
+@njit(cache=True)
+def traction(c: np.ndarray, slope_rad: float, peak_friction: float, margin: float) -> float:
+    """The tangential force a step may ask of one driven wheel [N] (inf: no limit, the rigid ground)."""
+    if not np.isfinite(peak_friction):
+        return np.inf
+    return laws.traction_limit_N(peak_friction, laws.normal_load_N(c[C_DRIVEN_WEIGHT], math.cos(slope_rad)), margin)
+
+
+@njit(cache=True)
+def contact_force(c: np.ndarray, load: float, static: float, w: float, current: float) -> float:
+    """The tangential force the step needs at motor speed ``w`` and ``current`` [N]."""
+    acceleration = laws.shaft_acceleration(current, w, load, c[C_TORQUE_CONSTANT], c[C_DAMPING], c[C_INERTIA])
+    return laws.required_contact_force_N(static, c[C_VEHICLE_MASS], acceleration / c[C_RATIO])
+
+
+@njit(cache=True)
+def current_for_force(c, load, static, w_a, force):
+    """The held current whose step needs the tangential force ``force`` [A]."""
+    acceleration = c[C_RATIO] * (force - static) / c[C_VEHICLE_MASS]
+    return laws.quasi_static_current_A(load, w_a, acceleration, c[C_TORQUE_CONSTANT], c[C_DAMPING], c[C_INERTIA])
 
 
 @njit(cache=True)
@@ -118,9 +158,11 @@ def _lower_current(c, load, ds, w_a, positive):
 
 
 @njit(cache=True)
-def current_bounds(c: np.ndarray, load: float, ds: float, v_a: float, v_max: float) -> tuple:
+def current_bounds(c: np.ndarray, load: float, ds: float, v_a: float, v_max: float, static: float = 0.0,
+                   grip: float = np.inf) -> tuple:
     """``(I_lo, I_hi)``: the admissible held currents from ground speed ``v_a`` over ``ds`` with the
-    end speed at most ``v_max`` [A]; NaN, NaN when none is admissible."""
+    end speed at most ``v_max`` and the tangential force within ``grip`` (:func:`traction`; ``static``:
+    :func:`static_force`) [A]; NaN, NaN when none is admissible."""
     w_a = c[C_RATIO] * v_a
     w_max = c[C_RATIO] * v_max
     upper = _upper_current(c, load, ds, w_a, w_max, True)
@@ -131,11 +173,18 @@ def current_bounds(c: np.ndarray, load: float, ds: float, v_a: float, v_max: flo
         lower = _lower_current(c, load, ds, w_a, True)
     if np.isnan(upper) or np.isnan(lower) or lower > upper:
         return np.nan, np.nan
+    if np.isfinite(grip):
+        w_a = c[C_RATIO] * v_a
+        lower = max(lower, current_for_force(c, load, static, w_a, -grip))
+        upper = min(upper, current_for_force(c, load, static, w_a, grip))
+        if lower > upper:
+            return np.nan, np.nan
     return lower, upper
 
 
 @njit(cache=True)
-def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, voltage: float, v_max: float) -> tuple:
+def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, voltage: float, v_max: float,
+                          static: float = 0.0, grip: float = np.inf) -> tuple:
     """One step with the converter ``voltage`` held (the current follows the back-emf):
     ``(v_b, dt, energy, drawn, mean_current)``, ``v_b`` NaN where inadmissible.
 
@@ -143,7 +192,8 @@ def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, vol
     exponential and the distance its integral; the step's time solves ``x(dt) = ds`` (Newton, the
     distance is monotone while the robot moves forward). Only steps over which the current keeps
     its sign are taken (the brush drop's sign then holds); the current limit is checked at both
-    ends (the current is monotone over the step), the speed limit at the end.
+    ends (the current is monotone over the step), the speed limit at the end, the tangential force
+    against ``grip`` at both ends (it is linear in the speed over the step).
     """
     nan = (np.nan, np.nan, np.nan, np.nan, np.nan)
     ratio, k, r = c[C_RATIO], c[C_TORQUE_CONSTANT], c[C_RESISTANCE]
@@ -202,6 +252,10 @@ def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, vol
     v_b = w_b / ratio
     if v_b > v_max * (1 + TOLERANCE):
         return nan
+    if np.isfinite(grip):
+        limit = grip * (1 + TOLERANCE)
+        if abs(contact_force(c, load, static, w_a, current_a)) > limit or abs(contact_force(c, load, static, w_b, current_b)) > limit:
+            return nan
     charge = (net * t - k * target) / r  # the integral of the current [C]
     energy = c[C_MOTORS] * laws.electrical_power_W(voltage, charge)
     drawn = energy if energy > 0.0 else 0.0
