@@ -29,7 +29,7 @@ from offroad_mpc.core.io import atomic_write_text
 from offroad_mpc.core.scenario import Scenario, TerrainSpec
 from offroad_mpc.core.terrain import RIGS
 from offroad_mpc.report.analysis import analysis, as_json_ready, format_text
-from offroad_mpc.report.figures import comparison_figure, horizon_figure, surface_figure
+from offroad_mpc.report.figures import comparison_figure, horizon_figure, surface_figure, traversability_figure
 from offroad_mpc.report.outputs import (
     SUMMARY_COLUMNS,
     summary_rows,
@@ -65,6 +65,7 @@ from offroad_mpc.studies.schedule_robustness import robustness
 from offroad_mpc.studies.slope_grid import check, slope_grid
 from offroad_mpc.studies.slope_grid import markdown as slope_grid_markdown
 from offroad_mpc.studies.store import ResultStore
+from offroad_mpc.studies import traction
 from offroad_mpc.studies.sweep import AngleRange, StudySpec
 from offroad_mpc.studies.sweep import sweep as run_sweep
 
@@ -273,6 +274,71 @@ def slope_grid_command(
     if not quiet:
         stdout.print(slope_grid_markdown(rows))
         stdout.print(json.dumps(summary, indent=2))
+
+
+@app.command("traction-map")
+def traction_map_command(
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
+    ground: Annotated[Optional[list[str]], typer.Option(help="ground type (repeatable); default every built-in one")] = None,
+    output: Annotated[Path, typer.Option(help="directory for traction_map.json, .md and .png")] = Path("results"),
+    points: Annotated[int, typer.Option(min=2, max=50, help="grid points per angle (downhill -47..0, uphill 0..13)")] = 4,
+    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Gradeability (motor stall, adhesion) per ground and which ditches the optimum, the economic MPC
+    and the tuned PID cross on each."""
+    scenario = _scenario(config, None, None, None)
+    table = scenario.ground_table()
+    names = list(ground) if ground else list(table)
+    for name in names:
+        if name not in table:
+            raise InputError(f"--ground {name!r} is unknown; choose one of {', '.join(table)}")
+    limits = {name: traction.gradeability(scenario.robot, table[name]) for name in names}
+    downhills, uphills = traction.grid(points)
+    with _progress_bar("traction map", quiet) as progress:
+        task = progress.add_task("g", total=None)
+        rows = traction.traversability(scenario, names, downhills, uphills, workers=workers,
+                                       progress=lambda d, t: progress.update(task, completed=d, total=t))
+    output.mkdir(parents=True, exist_ok=True)
+    record = {"gradeability": limits, "rows": rows, "voltage_limit_V": scenario.robot.voltage_limit_V}
+    atomic_write_text(output / "traction_map.json", json.dumps(record, indent=2, default=str) + "\n")
+    grades = ["| ground | motor (stall) [deg] | adhesion [deg] | limited by |", "|---|---|---|---|"]
+    grades += [f"| {n} | {v['motor_deg']:.2f} | {v['adhesion_deg']:.2f} | {v['limited_by']} |" for n, v in limits.items()]
+    text = "\n".join(grades) + "\n\n" + traction.map_markdown(rows) + "\n"
+    atomic_write_text(output / "traction_map.md", text)
+    traversability_figure(rows, limits, output / "traction_map.png")
+    if not quiet:
+        stdout.print(text)
+
+
+@app.command("ground-table")
+def ground_table_command(
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (its road; default the thesis ditch)")] = None,
+    terrain: Annotated[Optional[str], typer.Option(help="ditch, ditch:DOWN,UP, a CSV ... (its ground is replaced)")] = None,
+    ground: Annotated[Optional[list[str]], typer.Option(help="ground type (repeatable); default every built-in one")] = None,
+    output: Annotated[Path, typer.Option(help="directory for ground_table.json and ground_table.md")] = Path("results"),
+    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """The road on each ground type x scheme (open-loop V, tuned PID, MPC-V, economic MPC, optimum):
+    crossed, energy drawn to cross, slip energy, peak slip, speed limit respected."""
+    scenario = _scenario(config, terrain, None, None)
+    table = scenario.ground_table()
+    names = list(ground) if ground else list(table)
+    for name in names:
+        if name not in table:
+            raise InputError(f"--ground {name!r} is unknown; choose one of {', '.join(table)}")
+    with _progress_bar("ground table", quiet) as progress:
+        task = progress.add_task("g", total=None)
+        rows = traction.ground_runs(scenario, names, workers=workers,
+                                    progress=lambda d, t: progress.update(task, completed=d, total=t))
+    checks = traction.check(rows)
+    output.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(output / "ground_table.json", json.dumps({"rows": rows, "checks": checks}, indent=2, default=str) + "\n")
+    atomic_write_text(output / "ground_table.md", traction.markdown(rows) + "\n")
+    if not quiet:
+        stdout.print(traction.markdown(rows))
+        stdout.print(json.dumps(checks, indent=2, default=str))
 
 
 @app.command()

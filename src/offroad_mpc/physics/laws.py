@@ -260,6 +260,13 @@ def traction_limit_N(peak_friction: float, normal_load_N: float, margin: float) 
 
 
 @njit(cache=True)
+def adhesion_gradeability_rad(peak_friction: float, driven_share: float, rolling_resistance: float) -> float:
+    """Steepest slope the contact holds a steady climb on, ``atan(mu_peak share - f)`` [rad]: from
+    ``mu_peak share W cos(a) = W (sin(a) + f cos(a))``."""
+    return math.atan(peak_friction * driven_share - rolling_resistance)
+
+
+@njit(cache=True)
 def slip_loss_W(contact_force_N: float, wheel_speed_mps: float, vehicle_speed_mps: float) -> float:
     """Power dissipated in the contact by slip, ``F (v_w - v)`` [W] (never negative: ``mu`` is odd)."""
     return contact_force_N * (wheel_speed_mps - vehicle_speed_mps)

@@ -238,3 +238,41 @@ def surface_figure(fit: SurfaceFit, rows: list[dict[str, Any]], label: str, metr
     figure.savefig(path, dpi=90)
     plt.close(figure)
     return path
+
+
+def traversability_figure(rows: Sequence[dict[str, Any]], gradeability: Mapping[str, Mapping[str, float]],
+                          path: Path) -> Path:
+    """Crossable ditches per ground (one panel each): the optimum's region shaded, the economic MPC
+    and the tuned PID marked where they cross; the title gives the climb limits by motor and adhesion."""
+    grounds = list(dict.fromkeys(r["ground"] for r in rows))
+    columns = min(4, len(grounds))
+    lines = int(np.ceil(len(grounds) / columns))
+    figure, axes = plt.subplots(lines, columns, figsize=(3.4 * columns, 3.0 * lines), squeeze=False, sharex=True,
+                                sharey=True)
+    for axis, ground in zip(axes.ravel(), grounds):
+        mine = [r for r in rows if r["ground"] == ground]
+        down = np.array([r["downhill_deg"] for r in mine])
+        up = np.array([r["uphill_deg"] for r in mine])
+        for key, style in (("optimum_crossed", dict(marker="s", s=160, color="0.8", label="optimum")),
+                           ("economic_mpc_crossed", dict(marker="o", s=40, color="tab:blue", label="economic MPC")),
+                           ("pid_voltage_tuned_crossed", dict(marker="x", s=40, color="tab:red", label="tuned PID"))):
+            crossed = np.array([bool(r[key]) for r in mine])
+            axis.scatter(down[crossed], up[crossed], **style)
+        axis.scatter(down, up, marker=".", s=6, color="k")
+        limits = gradeability.get(ground, {})
+        adhesion = limits.get("adhesion_deg", np.inf)
+        axis.set_title(f"{ground}\nclimb: motor {limits.get('motor_deg', np.nan):.1f}°, "
+                       f"adhesion {'∞' if not np.isfinite(adhesion) else f'{adhesion:.1f}°'}", fontsize=8)
+        axis.grid(alpha=0.3)
+    for axis in axes.ravel()[len(grounds):]:
+        axis.set_visible(False)
+    for axis in axes[-1]:
+        axis.set_xlabel("downhill [deg]")
+    for axis in axes[:, 0]:
+        axis.set_ylabel("uphill [deg]")
+    axes.ravel()[0].legend(fontsize=7, loc="lower left")
+    figure.suptitle("Crossable ditches per ground type (markers: crossed)", fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path

@@ -185,6 +185,14 @@ class EconomicMPC(Controller):
         """The least ``lambda`` whose plan from the measured state arrives within the window; with
         none, the deadline is dropped (relaxation 1)."""
         self.deadline_searches += 1
+        if not np.isfinite(self._arrival(measurement, terrain)):
+            # infeasible from the measured state: no multiplier helps (the feasible set does not depend
+            # on it), the search would end at lambda = 0 after a dozen value functions
+            self.deadline_relaxed_steps += 1
+            if self.multiplier != 0.0:
+                self.multiplier = 0.0
+                self._value = self.planner.values(road, 0.0, self._terminal(terrain, end))
+            return
         values: dict[float, ValueFunction] = {}
 
         def duration(multiplier: float) -> float:
