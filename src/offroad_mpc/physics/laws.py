@@ -169,6 +169,13 @@ def slip_ratio(wheel_speed_mps: float, vehicle_speed_mps: float, band_mps: float
 
 
 @njit(cache=True)
+def wheel_speed_over_vehicle_speed(slip: float) -> float:
+    """``v_w / v`` at a slip of :func:`slip_ratio` above the band: ``1 / (1 - s)`` driving (``s >= 0``,
+    denominator ``|v_w|``), ``1 + s`` braking (denominator ``|v|``) [-]."""
+    return 1.0 / (1.0 - slip) if slip >= 0.0 else 1.0 + slip
+
+
+@njit(cache=True)
 def slip_ratio_gradient(wheel_speed_mps: float, vehicle_speed_mps: float, band_mps: float) -> tuple:
     """``(ds/dv_w, ds/dv)`` of :func:`slip_ratio` [s/m] (one-sided where the denominator switches)."""
     aw, av = abs(wheel_speed_mps), abs(vehicle_speed_mps)

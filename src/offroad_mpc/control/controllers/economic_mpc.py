@@ -269,7 +269,7 @@ class EconomicMPC(Controller):
         if ds < 0.25 * self.planner.dx and same_ground and road.slope_rad[j] == slope:
             j += 1  # a step too short to steer: plan to the next node
             ds = road.position_m[j] - x
-        ground = (peaks[step], rollings[step])
+        ground = (peaks[step], rollings[step], road.curve_table()[step])
         load, static, grip = self.planner.step_limits(slope, *ground)
         best, control, kind = self.planner.best_control(value, j, slope, ds, v, *ground)
         if not np.isfinite(best):

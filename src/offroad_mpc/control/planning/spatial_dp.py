@@ -98,6 +98,8 @@ class Road:
     slope_rad: np.ndarray
     peak_friction: np.ndarray | None = None
     rolling_resistance: np.ndarray | None = None
+    curves: np.ndarray | None = None
+    """Per step Burckhardt's ``(c1, c2, c3)`` of the ground at its middle (the slip loss); NaN: rigid."""
 
     @property
     def steps_m(self) -> np.ndarray:
@@ -110,11 +112,15 @@ class Road:
         rolling = np.full(n, np.nan) if self.rolling_resistance is None else np.asarray(self.rolling_resistance, dtype=float)
         return np.ascontiguousarray(peak), np.ascontiguousarray(rolling)
 
+    def curve_table(self) -> np.ndarray:
+        """``(c1, c2, c3)`` per step (NaN rows: rigid)."""
+        return np.full((len(self.slope_rad), 3), np.nan) if self.curves is None else np.asarray(self.curves, dtype=float)
+
     def tail(self, position_m: float, j: int) -> "Road":
         """The road from ``position_m`` inside step ``j - 1`` on."""
         peak, rolling = self.grounds()
         return Road(np.concatenate([[position_m], self.position_m[j:]]), self.slope_rad[j - 1:], peak[j - 1:],
-                    rolling[j - 1:])
+                    rolling[j - 1:], self.curve_table()[j - 1:])
 
     @classmethod
     def of(cls, terrain: Terrain, start_m: float, end_m: float, dx_m: float) -> "Road":
@@ -165,7 +171,8 @@ class Road:
         last = np.maximum(np.searchsorted(terrain.edges_m, nodes[1:], side="left"), first)
         peak = np.array([peaks[a:b + 1].min() for a, b in zip(first, last)])
         middle = np.searchsorted(terrain.edges_m, midpoints, side="right")
-        return cls(nodes, slopes, peak, rollings[middle])
+        curves = np.array([[g.c1, g.c2, g.c3] for g in padded])
+        return cls(nodes, slopes, peak, rollings[middle], curves[middle])
 
 
 @njit(cache=True)
@@ -197,9 +204,10 @@ def _interpolate(values, speeds, dv, low_v, low_value, high_v, high_value, v):
 
 
 @njit(cache=True)
-def _total(c, load, ds, v_a, current, drawn_only, multiplier, nxt, speeds, dv, lo, lv, hi, hv):
+def _total(c, load, step, ds, v_a, current, drawn_only, multiplier, nxt, speeds, dv, lo, lv, hi, hv):
     """Stage cost (energy or energy drawn, plus multiplier x time) and interpolated cost-to-go."""
-    v_b, dt, energy, drawn, _, _ = tr.transition(c, load, ds, v_a, current)
+    factor = tr.slip_speed_factor(step, tr.contact_force(c, load, step[tr.G_STATIC], c[tr.C_RATIO] * v_a, current))
+    v_b, dt, energy, drawn, _, _ = tr.transition(c, load, ds, v_a, current, factor)
     if np.isnan(v_b):
         return np.inf
     return (drawn if drawn_only else energy) + multiplier * dt + _interpolate(nxt, speeds, dv, lo, lv, hi, hv, v_b)
@@ -216,19 +224,22 @@ GOLDEN = 0.3819660112501051
 
 
 @njit(cache=True)
-def _best_control(c, load, static, grip, ds, v_a, v_max, count, refinements, drawn_only, multiplier, nxt, speeds, dv, lo,
+def _best_control(c, load, step, ds, v_a, v_max, count, refinements, drawn_only, multiplier, nxt, speeds, dv, lo,
                   lv, hi, hv):
     """``(cost-to-go, control, kind)`` of the best step from ``v_a``: the voltage limits held
     (``kind`` 1, control in V: the exact strongest acceleration and braking), and held currents
     (``kind`` 0, control in A): ``count`` evenly spaced over the admissible interval with its
     ends, coasting, holding the speed, those that end on a grid node, then a golden-section search
-    of ``refinements`` steps around the best, all within the traction ``grip`` (``static``: the
-    step's static force). ``(inf, nan, 0)`` when none is admissible."""
+    of ``refinements`` steps around the best, all within the traction of the step's ground row
+    ``step`` (:func:`transitions.ground_row`), the slip loss in the energy. ``(inf, nan, 0)`` when
+    none is admissible."""
     args = (drawn_only, multiplier, nxt, speeds, dv, lo, lv, hi, hv)
+    static, grip = step[tr.G_STATIC], step[tr.G_GRIP]
     # the converter's limits held over the step: the exact strongest acceleration and braking
     best_voltage, best_at_voltage = np.nan, np.inf
     for voltage in (c[tr.C_VOLTAGE_LIMIT], -c[tr.C_VOLTAGE_LIMIT]):
-        v_b, dt, energy, drawn, _ = tr.transition_at_voltage(c, load, ds, v_a, voltage, v_max, static, grip)
+        v_b, dt, energy, drawn, _ = tr.transition_at_voltage(c, load, ds, v_a, voltage, v_max, static, grip,
+                                                             _voltage_factor(c, load, step, v_a, voltage))
         if not np.isnan(v_b):
             value = (drawn if drawn_only else energy) + multiplier * dt + _interpolate(nxt, speeds, dv, lo, lv, hi, hv, v_b)
             if value < best_at_voltage:
@@ -238,7 +249,7 @@ def _best_control(c, load, static, grip, ds, v_a, v_max, count, refinements, dra
         if np.isfinite(best_at_voltage):
             return best_at_voltage, best_voltage, 1
         return np.inf, np.nan, 0
-    best_value = _total(c, load, ds, v_a, upper, *args)
+    best_value = _total(c, load, step, ds, v_a, upper, *args)
     best_current = upper
     if upper - lower <= 1e-12:
         if best_at_voltage < best_value:
@@ -247,14 +258,14 @@ def _best_control(c, load, static, grip, ds, v_a, v_max, count, refinements, dra
     span = (upper - lower) / count
     for k in range(count):
         current = lower + span * k
-        value = _total(c, load, ds, v_a, current, *args)
+        value = _total(c, load, step, ds, v_a, current, *args)
         if value < best_value:
             best_value, best_current = value, current
     w_a = c[tr.C_RATIO] * v_a
     hold = (load + c[tr.C_DAMPING] * w_a) / c[tr.C_TORQUE_CONSTANT]
     for current in (0.0, hold):
         if lower < current < upper:
-            value = _total(c, load, ds, v_a, current, *args)
+            value = _total(c, load, step, ds, v_a, current, *args)
             if value < best_value:
                 best_value, best_current = value, current
     # the currents that end the step on a node of the speed grid (no interpolation there)
@@ -266,7 +277,7 @@ def _best_control(c, load, static, grip, ds, v_a, v_max, count, refinements, dra
         for k in range(first, last + 1):
             current = tr.current_for_end_speed(c, load, ds, w_a, c[tr.C_RATIO] * speeds[k])
             if lower < current < upper:
-                value = _total(c, load, ds, v_a, current, *args)
+                value = _total(c, load, step, ds, v_a, current, *args)
                 if value < best_value:
                     best_value, best_current = value, current
     if not np.isfinite(best_value):
@@ -277,17 +288,17 @@ def _best_control(c, load, static, grip, ds, v_a, v_max, count, refinements, dra
     b = min(upper, best_current + span)
     x1 = a + GOLDEN * (b - a)
     x2 = b - GOLDEN * (b - a)
-    f1 = _total(c, load, ds, v_a, x1, *args)
-    f2 = _total(c, load, ds, v_a, x2, *args)
+    f1 = _total(c, load, step, ds, v_a, x1, *args)
+    f2 = _total(c, load, step, ds, v_a, x2, *args)
     for _ in range(refinements):
         if f1 <= f2:
             b, x2, f2 = x2, x1, f1
             x1 = a + GOLDEN * (b - a)
-            f1 = _total(c, load, ds, v_a, x1, *args)
+            f1 = _total(c, load, step, ds, v_a, x1, *args)
         else:
             a, x1, f1 = x1, x2, f2
             x2 = b - GOLDEN * (b - a)
-            f2 = _total(c, load, ds, v_a, x2, *args)
+            f2 = _total(c, load, step, ds, v_a, x2, *args)
     if f1 < best_value:
         best_value, best_current = f1, x1
     if f2 < best_value:
@@ -298,11 +309,24 @@ def _best_control(c, load, static, grip, ds, v_a, v_max, count, refinements, dra
 
 
 @njit(cache=True)
-def _extreme_end_speed(c, load, static, grip, ds, v_a, v_max, accelerate):
+def _voltage_factor(c, load, step, v_a, voltage):
+    """The slip speed factor of a held-voltage step, at the force of its start (rigid current)."""
+    if np.isnan(step[tr.G_C1]):
+        return 1.0
+    w_a = c[tr.C_RATIO] * v_a
+    current = laws.net_armature_voltage_V(voltage, 1.0 if voltage >= 0.0 else -1.0, c[tr.C_BRUSH], 0.0)
+    current = (current - c[tr.C_TORQUE_CONSTANT] * w_a) / c[tr.C_RESISTANCE]
+    return tr.slip_speed_factor(step, tr.contact_force(c, load, step[tr.G_STATIC], w_a, current))
+
+
+@njit(cache=True)
+def _extreme_end_speed(c, load, step, ds, v_a, v_max, accelerate):
     """End speed of the strongest acceleration (or braking) from ``v_a``: the better of the
     voltage limit held and the extreme admissible held current; NaN if neither is admissible."""
     limit = c[tr.C_VOLTAGE_LIMIT] if accelerate else -c[tr.C_VOLTAGE_LIMIT]
-    best = tr.transition_at_voltage(c, load, ds, v_a, limit, v_max, static, grip)[0]
+    static, grip = step[tr.G_STATIC], step[tr.G_GRIP]
+    best = tr.transition_at_voltage(c, load, ds, v_a, limit, v_max, static, grip,
+                                    _voltage_factor(c, load, step, v_a, limit))[0]
     lower, upper = tr.current_bounds(c, load, ds, v_a, v_max, static, grip)
     if not np.isnan(lower):
         held = tr.transition(c, load, ds, v_a, upper if accelerate else lower)[0]
@@ -312,14 +336,14 @@ def _extreme_end_speed(c, load, static, grip, ds, v_a, v_max, accelerate):
 
 
 @njit(cache=True)
-def _boundary_speed(c, load, static, grip, ds, target, v_max, strongest):
+def _boundary_speed(c, load, step, ds, target, v_max, strongest):
     """Speed at the start of a step from which the strongest acceleration (``strongest``) ends
     exactly at ``target``, or the strongest braking does; by bisection (the end speed of either
     grows with the start speed)."""
     low, high = 0.0, v_max
     for _ in range(60):
         middle = 0.5 * (low + high)
-        v_b = _extreme_end_speed(c, load, static, grip, ds, middle, v_max, strongest)
+        v_b = _extreme_end_speed(c, load, step, ds, middle, v_max, strongest)
         if np.isnan(v_b):
             if strongest:
                 low = middle
@@ -334,7 +358,7 @@ def _boundary_speed(c, load, static, grip, ds, target, v_max, strongest):
 
 
 @njit(cache=True)
-def _backward(c, steps, slopes, rolling, statics, grips, speeds, dv, v_max, drawn_only, multiplier, count, refinements,
+def _backward(c, steps, slopes, rolling, ground, speeds, dv, v_max, drawn_only, multiplier, count, refinements,
               terminal, terminal_low, terminal_high, values, low_v, low_value, high_v, high_value):
     """Fill ``values[j, i]`` (``N + 1`` x nodes) and the feasibility boundaries of every position."""
     n_steps = steps.shape[0]
@@ -346,12 +370,12 @@ def _backward(c, steps, slopes, rolling, statics, grips, speeds, dv, v_max, draw
     for j in range(n_steps - 1, -1, -1):
         ds = steps[j]
         load = tr.load_torque(c, slopes[j], rolling[j])
-        static, grip = statics[j], grips[j]
+        step = ground[j]
         nxt = values[j + 1]
         lo_next, hi_next = low_v[j + 1], high_v[j + 1]
         lv_next, hv_next = low_value[j + 1], high_value[j + 1]
         for i in range(m):
-            values[j, i] = _best_control(c, load, static, grip, ds, speeds[i], v_max, count, refinements, drawn_only, multiplier, nxt,
+            values[j, i] = _best_control(c, load, step, ds, speeds[i], v_max, count, refinements, drawn_only, multiplier, nxt,
                                          speeds, dv, lo_next, lv_next, hi_next, hv_next)[0]
         # the feasible interval at j: the slowest start that still reaches lo_next by accelerating
         # as hard as allowed, the fastest that still brakes down to hi_next
@@ -361,17 +385,17 @@ def _backward(c, steps, slopes, rolling, statics, grips, speeds, dv, v_max, draw
             values[j, :] = np.inf
             continue
         low = 0.0
-        reach = _extreme_end_speed(c, load, static, grip, ds, 0.0, v_max, True)
+        reach = _extreme_end_speed(c, load, step, ds, 0.0, v_max, True)
         if np.isnan(reach) or reach < lo_next:
-            low = _boundary_speed(c, load, static, grip, ds, lo_next, v_max, True)
+            low = _boundary_speed(c, load, step, ds, lo_next, v_max, True)
         high = v_max
-        slowest = _extreme_end_speed(c, load, static, grip, ds, v_max, v_max, False)
+        slowest = _extreme_end_speed(c, load, step, ds, v_max, v_max, False)
         if np.isnan(slowest) or slowest > hi_next:
-            high = _boundary_speed(c, load, static, grip, ds, hi_next, v_max, False)
+            high = _boundary_speed(c, load, step, ds, hi_next, v_max, False)
         low_v[j], high_v[j] = low, high
-        low_value[j] = _best_control(c, load, static, grip, ds, low, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
+        low_value[j] = _best_control(c, load, step, ds, low, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
                                      dv, lo_next, lv_next, hi_next, hv_next)[0]
-        high_value[j] = _best_control(c, load, static, grip, ds, high, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
+        high_value[j] = _best_control(c, load, step, ds, high, v_max, count, refinements, drawn_only, multiplier, nxt, speeds,
                                       dv, lo_next, lv_next, hi_next, hv_next)[0]
         for i in range(m):
             if speeds[i] < low * (1.0 - 1e-9) - SPEED_TOLERANCE or speeds[i] > high * (1.0 + 1e-9) + SPEED_TOLERANCE:
@@ -387,7 +411,7 @@ def _node_or(values, speeds, dv, v):
 
 
 @njit(cache=True)
-def _forward(c, steps, slopes, rolling, statics, grips, speeds, dv, v_max, drawn_only, multiplier, count, refinements, values,
+def _forward(c, steps, slopes, rolling, ground, speeds, dv, v_max, drawn_only, multiplier, count, refinements, values,
              low_v, low_value, high_v, high_value, v0, out_speed, out_time, out_current, out_voltage, out_energy, out_drawn):
     """The plan from speed ``v0`` at the first position; returns False where no control is admissible."""
     n_steps = steps.shape[0]
@@ -397,18 +421,21 @@ def _forward(c, steps, slopes, rolling, statics, grips, speeds, dv, v_max, drawn
     for j in range(n_steps):
         ds = steps[j]
         load = tr.load_torque(c, slopes[j], rolling[j])
-        best, control, kind = _best_control(c, load, statics[j], grips[j], ds, v, v_max, count, refinements, drawn_only, multiplier,
+        best, control, kind = _best_control(c, load, ground[j], ds, v, v_max, count, refinements, drawn_only, multiplier,
                                             values[j + 1], speeds, dv, low_v[j + 1], low_value[j + 1], high_v[j + 1],
                                             high_value[j + 1])
         if not np.isfinite(best):
             return False
         if kind == 1:
-            v_b, dt, energy, drawn, mean_current = tr.transition_at_voltage(c, load, ds, v, control, v_max, statics[j],
-                                                                            grips[j])
+            v_b, dt, energy, drawn, mean_current = tr.transition_at_voltage(
+                c, load, ds, v, control, v_max, ground[j, tr.G_STATIC], ground[j, tr.G_GRIP],
+                _voltage_factor(c, load, ground[j], v, control))
             out_current[j] = mean_current
             out_voltage[j] = control
         else:
-            v_b, dt, energy, drawn, voltage_a, voltage_b = tr.transition(c, load, ds, v, control)
+            factor = tr.slip_speed_factor(ground[j], tr.contact_force(c, load, ground[j, tr.G_STATIC], c[tr.C_RATIO] * v,
+                                                                      control))
+            v_b, dt, energy, drawn, voltage_a, voltage_b = tr.transition(c, load, ds, v, control, factor)
             out_current[j] = control
             out_voltage[j] = 0.5 * (voltage_a + voltage_b)
         out_energy[j] = energy
@@ -500,13 +527,19 @@ class SpatialPlanner:
     def drawn_only(self) -> bool:
         return self.objective == "energy_drawn"
 
-    def _step_grounds(self, road: Road) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(rolling resistance, static force, traction)`` of every step of ``road``."""
-        c = self._constants
+    def _step_grounds(self, road: Road) -> tuple[np.ndarray, np.ndarray]:
+        """``(rolling resistance, ground rows)`` of every step of ``road`` (:func:`transitions.ground_row`)."""
         peak, rolling = road.grounds()
-        statics = np.array([tr.static_force(c, a, f) for a, f in zip(road.slope_rad, rolling)])
-        grips = np.array([tr.traction(c, a, mu, self.traction_margin) for a, mu in zip(road.slope_rad, peak)])
-        return rolling, np.ascontiguousarray(statics, dtype=float), np.ascontiguousarray(grips, dtype=float)
+        rows = [self._ground_row(a, mu, f, curve) for a, mu, f, curve in zip(road.slope_rad, peak, rolling, road.curve_table())]
+        table = np.ascontiguousarray(np.array(rows, dtype=float).reshape(len(rows), 6))
+        return rolling, table
+
+    def _ground_row(self, slope_rad: float, peak_friction: float, rolling_resistance: float, curve) -> np.ndarray:
+        c = self._constants
+        normal = laws.normal_load_N(c[tr.C_DRIVEN_WEIGHT], math.cos(slope_rad))
+        return tr.ground_row(tr.static_force(c, float(slope_rad), float(rolling_resistance)),
+                             tr.traction(c, float(slope_rad), float(peak_friction), self.traction_margin),
+                             None if curve is None or np.isnan(curve[0]) else tuple(curve), normal)
 
     def values(self, road: Road, multiplier: float = 0.0, terminal: np.ndarray | None = None,
                terminal_speed_max_mps: float | None = None) -> ValueFunction:
@@ -557,23 +590,23 @@ class SpatialPlanner:
                                                                value.high_speed, value.high_value)]
         return self.plan(ValueFunction(tail, value.multiplier, *arrays), speed_mps)
 
-    def step_limits(self, slope_rad: float, peak_friction: float = np.inf, rolling_resistance: float = np.nan
-                    ) -> tuple[float, float, float]:
+    def step_limits(self, slope_rad: float, peak_friction: float = np.inf, rolling_resistance: float = np.nan,
+                    curve=None) -> tuple[float, float, float]:
         """``(load torque, static force, traction)`` of a step on ``slope_rad`` over a ground with
         ``peak_friction`` and ``rolling_resistance`` (defaults: rigid, the robot's own)."""
-        c = self._constants
-        return (tr.load_torque(c, float(slope_rad), float(rolling_resistance)),
-                tr.static_force(c, float(slope_rad), float(rolling_resistance)),
-                tr.traction(c, float(slope_rad), float(peak_friction), self.traction_margin))
+        row = self._ground_row(slope_rad, peak_friction, rolling_resistance, curve)
+        return tr.load_torque(self._constants, float(slope_rad), float(rolling_resistance)), row[tr.G_STATIC], row[tr.G_GRIP]
 
     def best_control(self, value: ValueFunction, node: int, slope_rad: float, ds: float, speed_mps: float,
-                     peak_friction: float = np.inf, rolling_resistance: float = np.nan) -> tuple[float, float, int]:
+                     peak_friction: float = np.inf, rolling_resistance: float = np.nan, curve=None
+                     ) -> tuple[float, float, int]:
         """``(cost-to-go, control, kind)`` of the best step of length ``ds`` on ``slope_rad`` (over a
-        ground with ``peak_friction`` and ``rolling_resistance``, default rigid) from ``speed_mps`` to
-        the road's node ``node``: ``kind`` 0 a held current [A], 1 a held voltage [V] (``(inf, nan, 0)``
-        if none is admissible)."""
-        load, static, grip = self.step_limits(slope_rad, peak_friction, rolling_resistance)
-        return _best_control(self._constants, load, static, grip, float(ds), float(speed_mps), self.speed_limit, self.controls,
+        ground with ``peak_friction``, ``rolling_resistance`` and Burckhardt ``curve``, default rigid)
+        from ``speed_mps`` to the road's node ``node``: ``kind`` 0 a held current [A], 1 a held voltage
+        [V] (``(inf, nan, 0)`` if none is admissible)."""
+        load = tr.load_torque(self._constants, float(slope_rad), float(rolling_resistance))
+        row = self._ground_row(slope_rad, peak_friction, rolling_resistance, curve)
+        return _best_control(self._constants, load, row, float(ds), float(speed_mps), self.speed_limit, self.controls,
                              self.refinements, self.drawn_only, value.multiplier, value.values[node], self.speeds, self.dv,
                              value.low_speed[node], value.low_value[node], value.high_speed[node],
                              value.high_value[node])

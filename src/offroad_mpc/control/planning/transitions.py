@@ -84,6 +84,39 @@ def contact_force(c: np.ndarray, load: float, static: float, w: float, current: 
     return laws.required_contact_force_N(static, c[C_VEHICLE_MASS], acceleration / c[C_RATIO])
 
 
+(G_STATIC, G_GRIP, G_C1, G_C2, G_C3, G_NORMAL) = range(6)
+"""Entries of a step's ground row (:func:`ground_row`)."""
+
+
+def ground_row(static: float, grip: float, curve: tuple[float, float, float] | None, normal_N: float) -> np.ndarray:
+    """A step's ground as the compiled functions read it: static force, traction, Burckhardt's
+    ``c1, c2, c3`` (NaN: the rigid ground, no slip) and the normal load of a driven wheel."""
+    c1, c2, c3 = curve if curve is not None else (np.nan, np.nan, np.nan)
+    return np.array([static, grip, c1, c2, c3, normal_N])
+
+
+@njit(cache=True)
+def slip_speed_factor(step: np.ndarray, force: float) -> float:
+    """``v_w / v`` of the wheel at the quasi-static slip that transmits ``force`` (1 on the rigid
+    ground): the slip on the rising branch of the curve where ``mu(s) N_d = |F|`` (bisection), then
+    ``v_w = v / (1 - s)`` driving, ``v (1 + s)`` braking (the inverse of :func:`laws.slip_ratio`)."""
+    if np.isnan(step[G_C1]) or force == 0.0:
+        return 1.0
+    c1, c2, c3 = step[G_C1], step[G_C2], step[G_C3]
+    target = abs(force) / step[G_NORMAL]
+    s_peak, mu_peak = laws.burckhardt_peak(c1, c2, c3)
+    low, high = 0.0, s_peak
+    if target < mu_peak:
+        for _ in range(50):
+            middle = 0.5 * (low + high)
+            if laws.burckhardt_friction(middle, c1, c2, c3) < target:
+                low = middle
+            else:
+                high = middle
+    s = 0.5 * (low + high)
+    return laws.wheel_speed_over_vehicle_speed(s if force > 0.0 else -s)
+
+
 @njit(cache=True)
 def current_for_force(c, load, static, w_a, force):
     """The held current whose step needs the tangential force ``force`` [A]."""
@@ -184,7 +217,7 @@ def current_bounds(c: np.ndarray, load: float, ds: float, v_a: float, v_max: flo
 
 @njit(cache=True)
 def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, voltage: float, v_max: float,
-                          static: float = 0.0, grip: float = np.inf) -> tuple:
+                          static: float = 0.0, grip: float = np.inf, factor: float = 1.0) -> tuple:
     """One step with the converter ``voltage`` held (the current follows the back-emf):
     ``(v_b, dt, energy, drawn, mean_current)``, ``v_b`` NaN where inadmissible.
 
@@ -193,19 +226,22 @@ def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, vol
     distance is monotone while the robot moves forward). Only steps over which the current keeps
     its sign are taken (the brush drop's sign then holds); the current limit is checked at both
     ends (the current is monotone over the step), the speed limit at the end, the tangential force
-    against ``grip`` at both ends (it is linear in the speed over the step).
+    against ``grip`` at both ends (it is linear in the speed over the step). ``factor``: the wheel's
+    speed over the vehicle's (quasi-static slip, :func:`slip_speed_factor`): the back-emf is that of
+    the wheel's speed, the slip loss is in the energy.
     """
     nan = (np.nan, np.nan, np.nan, np.nan, np.nan)
     ratio, k, r = c[C_RATIO], c[C_TORQUE_CONSTANT], c[C_RESISTANCE]
     w_a = ratio * v_a
+    kf = k * factor  # the back-emf of the slipping wheel's speed
     sign = 1.0
     net = laws.net_armature_voltage_V(voltage, sign, c[C_BRUSH], 0.0)
-    if (net - k * w_a) / r <= 0.0:
+    if (net - kf * w_a) / r <= 0.0:
         sign = -1.0
         net = laws.net_armature_voltage_V(voltage, sign, c[C_BRUSH], 0.0)
-        if (net - k * w_a) / r >= 0.0:
+        if (net - kf * w_a) / r >= 0.0:
             return nan  # inside the brush drop's dead band: no current of either sign
-    a1 = (k * k / r + c[C_DAMPING]) / c[C_INERTIA]
+    a1 = (k * kf / r + c[C_DAMPING]) / c[C_INERTIA]
     a0 = (k * net / r - load) / c[C_INERTIA]
     w_inf = a0 / a1
     tau = 1.0 / a1
@@ -245,8 +281,8 @@ def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, vol
     w_b = w_inf + (w_a - w_inf) * math.exp(-t / tau)
     if w_b < 0.0:
         return nan
-    current_a = (net - k * w_a) / r
-    current_b = (net - k * w_b) / r
+    current_a = (net - kf * w_a) / r
+    current_b = (net - kf * w_b) / r
     if current_a * current_b <= 0.0 or max(abs(current_a), abs(current_b)) > c[C_CURRENT_LIMIT] * (1 + TOLERANCE):
         return nan
     v_b = w_b / ratio
@@ -256,16 +292,18 @@ def transition_at_voltage(c: np.ndarray, load: float, ds: float, v_a: float, vol
         limit = grip * (1 + TOLERANCE)
         if abs(contact_force(c, load, static, w_a, current_a)) > limit or abs(contact_force(c, load, static, w_b, current_b)) > limit:
             return nan
-    charge = (net * t - k * target) / r  # the integral of the current [C]
+    charge = (net * t - kf * target) / r  # the integral of the current [C]
     energy = c[C_MOTORS] * laws.electrical_power_W(voltage, charge)
     drawn = energy if energy > 0.0 else 0.0
     return v_b, t, energy, drawn, charge / t
 
 
 @njit(cache=True)
-def transition(c: np.ndarray, load: float, ds: float, v_a: float, current: float) -> tuple:
+def transition(c: np.ndarray, load: float, ds: float, v_a: float, current: float, factor: float = 1.0) -> tuple:
     """One step with ``current`` held: ``(v_b, dt, energy, drawn, voltage_start, voltage_end)``
-    (energies of all motors [J]); ``v_b`` is NaN if the robot does not reach the end of the step."""
+    (energies of all motors [J]); ``v_b`` is NaN if the robot does not reach the end of the step.
+    ``factor``: the wheel's speed over the vehicle's (:func:`slip_speed_factor`; constant over the
+    step, the force being constant): the back-emf follows the wheel, so the slip loss is in the energy."""
     ratio = c[C_RATIO]
     w_a = ratio * v_a
     squared = _end_speed_squared(c, load, ds, w_a, current)
@@ -279,8 +317,8 @@ def transition(c: np.ndarray, load: float, ds: float, v_a: float, current: float
         return np.nan, np.nan, np.nan, np.nan, np.nan, np.nan
     dt = 2.0 * ds / (v_a + v_b)
     k, r, beta = c[C_TORQUE_CONSTANT], c[C_RESISTANCE], c[C_BRUSH]
-    net_a = laws.armature_voltage_drop(current, 0.0, w_a, r, 0.0, k)
-    net_b = laws.armature_voltage_drop(current, 0.0, w_b, r, 0.0, k)
+    net_a = laws.armature_voltage_drop(current, 0.0, w_a * factor, r, 0.0, k)
+    net_b = laws.armature_voltage_drop(current, 0.0, w_b * factor, r, 0.0, k)
     voltage_a = laws.applied_voltage_V(net_a, current, beta, 0.0)
     voltage_b = laws.applied_voltage_V(net_b, current, beta, 0.0)
     motors = c[C_MOTORS]
