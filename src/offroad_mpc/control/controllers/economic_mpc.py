@@ -46,6 +46,16 @@ from offroad_mpc.physics import laws
 from offroad_mpc.physics.plant import Converter
 
 
+DEADLINE_MARGIN_S = 0.1
+"""The controller plans to arrive this much before the end of the window: a plan that meets the
+deadline to the millisecond misses it by a hair in a plant that is not its model (the slip plant:
+4 um short of the finish at 14 s on a level road of dry asphalt without it)."""
+
+DEADLINE_CHECK_PERIODS = 10
+"""With the finish in view, the planned arrival is checked against the deadline every this many
+control periods (a forward pass of the plan; a late one re-searches the multiplier)."""
+
+
 class EconomicMPC(Controller):
     """``economic_mpc``: energy-minimising feedback on the spatial DP's cost-to-go, with terrain preview."""
 
@@ -107,6 +117,7 @@ class EconomicMPC(Controller):
         self.run_up_m = 0.0
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
+        self._since_check = 0
 
     # ------------------------------------------------------------------ planning
     def _terrain(self, preview: Preview, measurement: Measurement) -> Terrain:
@@ -179,7 +190,7 @@ class EconomicMPC(Controller):
         return arrival
 
     def _late(self, measurement: Measurement, terrain: Terrain) -> bool:
-        return self._arrival(measurement, terrain) > self.window_s
+        return self._arrival(measurement, terrain) > self.window_s - DEADLINE_MARGIN_S
 
     def _search_deadline(self, measurement: Measurement, terrain: Terrain, road: Road, end: float) -> None:
         """The least ``lambda`` whose plan from the measured state arrives within the window; with
@@ -200,7 +211,8 @@ class EconomicMPC(Controller):
             self._value = values[multiplier] = self.planner.values(road, multiplier, self._terminal(terrain, end))
             return self._arrival(measurement, terrain) - measurement.time_s
 
-        multiplier, found = least_multiplier(duration, self.window_s - measurement.time_s, start=self.multiplier)
+        multiplier, found = least_multiplier(duration, self.window_s - DEADLINE_MARGIN_S - measurement.time_s,
+                                             start=self.multiplier)
         if not found:
             multiplier = 0.0
             self.deadline_relaxed_steps += 1
@@ -237,6 +249,14 @@ class EconomicMPC(Controller):
                 or (not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance)):
             self._road_key = key
             self._replan(measurement, preview, terrain)
+        elif sees_finish:
+            # with the finish in view nothing is re-planned; a plan that arrives just in time can
+            # still fall behind it (the plant is not the plan's model): the deadline is re-checked
+            self._since_check += 1
+            if self._since_check >= DEADLINE_CHECK_PERIODS:
+                self._since_check = 0
+                if self._late(measurement, terrain):
+                    self._search_deadline(measurement, terrain, self._value.road, self._window_end)
         return self._command(self._value, x, max(measurement.ground_speed_mps, 0.0), measurement)
 
     def _hold(self, measurement: Measurement, terrain: Terrain) -> float:
