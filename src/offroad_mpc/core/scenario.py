@@ -88,6 +88,19 @@ class TerrainSpec(BaseModel):
             raise ValueError(f"{misplaced[0]} does not apply to this terrain source")
         return self
 
+    def source_fields(self) -> dict[str, Any] | None:
+        """The fields of a sampled source (dem, gpx, iso8608), from its table keys or its ``--terrain``
+        string (validated as a table); ``None`` for the other roads."""
+        if self.name is not None and is_source_spec(self.name):
+            try:
+                spec = TerrainSpec.model_validate({**parse_source(self.name), "label": self.label})
+            except ValidationError as error:
+                raise input_error_from_validation(error, TerrainSpec, prefix="terrain") from None
+            return spec.source_fields()
+        if self.dem is not None or self.gpx is not None or self.iso8608 is not None:
+            return self.model_dump(include=set(TerrainSpec.model_fields) - {"name", "label", "distance", "ground"})
+        return None
+
     def build(self, base_directory: Path | None = None, robot: RobotParams | None = None,
               grounds: Mapping[str, Ground] | None = None) -> Terrain:
         """The profile; sampled sources (dem, gpx, iso8608) are smoothed for ``robot``'s wheel base
@@ -95,12 +108,6 @@ class TerrainSpec(BaseModel):
         the built-in grounds)."""
         params = robot or RobotParams()
         table = ground_table() if grounds is None else grounds
-        if self.name is not None and is_source_spec(self.name):
-            try:
-                spec = TerrainSpec.model_validate({**parse_source(self.name), "label": self.label, "ground": self.ground})
-            except ValidationError as error:
-                raise input_error_from_validation(error, TerrainSpec, prefix="terrain") from None
-            return spec.build(base_directory, params, table)
         road = self._profile(base_directory, params, table)
         if self.ground is None or self.segments is not None:
             return road
@@ -111,8 +118,8 @@ class TerrainSpec(BaseModel):
         return road.with_grounds(ground(self.ground, table))
 
     def _profile(self, base_directory: Path | None, params: RobotParams, table: Mapping[str, Ground]) -> Terrain:
-        if self.dem is not None or self.gpx is not None or self.iso8608 is not None:
-            fields = self.model_dump(include=set(TerrainSpec.model_fields) - {"name", "label", "distance", "ground"})
+        fields = self.source_fields()
+        if fields is not None:
             return build_source(fields, base_directory, params.wheelbase_m, params.wheel_radius_m, self.label)
         if self.segments is not None:
             default = ground(self.ground, table) if self.ground is not None else None
