@@ -282,6 +282,15 @@ def slope_grid_command(
         stdout.print(json.dumps(summary, indent=2))
 
 
+def _ground_names(table: dict, asked: Optional[list[str]]) -> list[str]:
+    """The ``--ground`` options (default: every ground of the table), each checked."""
+    names = list(asked) if asked else list(table)
+    for name in names:
+        if name not in table:
+            raise InputError(f"--ground {name!r} is unknown; choose one of {', '.join(table)}")
+    return names
+
+
 @app.command("traction-map")
 def traction_map_command(
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
@@ -295,10 +304,7 @@ def traction_map_command(
     and the tuned PID cross on each."""
     scenario = _scenario(config, None, None, None)
     table = scenario.ground_table()
-    names = list(ground) if ground else list(table)
-    for name in names:
-        if name not in table:
-            raise InputError(f"--ground {name!r} is unknown; choose one of {', '.join(table)}")
+    names = _ground_names(table, ground)
     limits = {name: traction.gradeability(scenario.robot, table[name]) for name in names}
     downhills, uphills = traction.grid(points)
     with _progress_bar("traction map", quiet) as progress:
@@ -329,11 +335,7 @@ def ground_table_command(
     """The road on each ground type x scheme (open-loop V, tuned PID, MPC-V, economic MPC, optimum):
     crossed, energy drawn to cross, slip energy, peak slip, speed limit respected."""
     scenario = _scenario(config, terrain, None, None)
-    table = scenario.ground_table()
-    names = list(ground) if ground else list(table)
-    for name in names:
-        if name not in table:
-            raise InputError(f"--ground {name!r} is unknown; choose one of {', '.join(table)}")
+    names = _ground_names(scenario.ground_table(), ground)
     with _progress_bar("ground table", quiet) as progress:
         task = progress.add_task("g", total=None)
         rows = traction.ground_runs(scenario, names, workers=workers,

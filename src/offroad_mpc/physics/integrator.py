@@ -266,6 +266,29 @@ def refined_step(
 
 
 @njit(cache=True)
+def limited(command: float, limit: float) -> tuple:
+    """``(command within +-limit, at the limit)``: a command within :data:`SATURATION_TOLERANCE` of
+    the limit counts as saturated (a controller that clips its own output is at the limit)."""
+    if command >= limit * SATURATION_TOLERANCE:
+        return min(command, limit), True
+    if command <= -limit * SATURATION_TOLERANCE:
+        return max(command, -limit), True
+    return command, False
+
+
+@njit(cache=True)
+def converter_output(p, effective: float, current: float) -> tuple:
+    """``(converter voltage, clipped)`` of the current loop: the voltage whose net armature voltage
+    is ``effective`` (the brush law inverted), within the voltage limit."""
+    voltage = laws.applied_voltage_V(effective, current, p[P_BRUSH], p[P_IBAND])
+    if voltage > p[P_VLIM]:
+        return p[P_VLIM], True
+    if voltage < -p[P_VLIM]:
+        return -p[P_VLIM], True
+    return voltage, False
+
+
+@njit(cache=True)
 def advance(
     state, t0, n_sub, h, props, fine_props, nano_props,
     p, edges, sines, cosines, time_indexed, mode, command, log, row, energies,
@@ -294,33 +317,16 @@ def advance(
         coordinate = p[P_VNOM] * t if time_indexed else x
         nw0, _, _ = nonlinear(p, edges, sines, cosines, coordinate, w, current, 0.0)
         if mode == MODE_VOLTAGE:
-            voltage = command
-            if voltage >= p[P_VLIM] * SATURATION_TOLERANCE:
-                voltage = min(voltage, p[P_VLIM])
-                saturated = True
-            elif voltage <= -p[P_VLIM] * SATURATION_TOLERANCE:
-                voltage = max(voltage, -p[P_VLIM])
-                saturated = True
+            voltage, saturated = limited(command, p[P_VLIM])
         else:
             # Current-controlled converter: a dead-beat current loop at the sub-step rate. It
             # applies the voltage that brings I to the reference at the end of the sub-step (by the
             # exact linear propagation), limited to the converter voltage.
-            reference = command
-            if reference >= p[P_ILIM] * SATURATION_TOLERANCE:
-                reference = min(reference, p[P_ILIM])
-                saturated = True
-            elif reference <= -p[P_ILIM] * SATURATION_TOLERANCE:
-                reference = max(reference, -p[P_ILIM])
-                saturated = True
+            reference, saturated = limited(command, p[P_ILIM])
             free = phi0[2, 0] * x + phi0[2, 1] * w + phi0[2, 2] * current + phi1[2, 1] * nw0
             effective = (reference - free) * p[P_L] / phi1[2, 2]
-            voltage = laws.applied_voltage_V(effective, current, p[P_BRUSH], p[P_IBAND])
-            if voltage > p[P_VLIM]:
-                voltage = p[P_VLIM]
-                saturated = True
-            elif voltage < -p[P_VLIM]:
-                voltage = -p[P_VLIM]
-                saturated = True
+            voltage, clipped = converter_output(p, effective, current)
+            saturated = saturated or clipped
         for j in range(N_ENERGIES):
             trial[j] = energies[j]
         nx, nw, ni, coordinate_a = etd_step(

@@ -69,7 +69,8 @@ from offroad_mpc.physics.integrator import (
     P_VLIM,
     P_VNOM,
     REFINE,
-    SATURATION_TOLERANCE,
+    converter_output,
+    limited,
 )
 from offroad_mpc.physics.log_layout import (
     CONTACT_FORCE,
@@ -426,23 +427,11 @@ def advance(state, t0, n_sub, h, cache_slots, cache_store, cache_used, grid,
         saturated = False
         coordinate = p[P_VNOM] * t if time_indexed else x
         if mode == MODE_VOLTAGE:
-            voltage = command
-            if voltage >= p[P_VLIM] * SATURATION_TOLERANCE:
-                voltage = min(voltage, p[P_VLIM])
-                saturated = True
-            elif voltage <= -p[P_VLIM] * SATURATION_TOLERANCE:
-                voltage = max(voltage, -p[P_VLIM])
-                saturated = True
+            voltage, saturated = limited(command, p[P_VLIM])
         else:
             # dead-beat current loop at the sub-step rate (as in the rigid kernel): the voltage that
             # brings I to the reference at the end of the sub-step by the ETD1 propagation
-            reference = command
-            if reference >= p[P_ILIM] * SATURATION_TOLERANCE:
-                reference = min(reference, p[P_ILIM])
-                saturated = True
-            elif reference <= -p[P_ILIM] * SATURATION_TOLERANCE:
-                reference = max(reference, -p[P_ILIM])
-                saturated = True
+            reference, saturated = limited(command, p[P_ILIM])
             stack, k_used, gear_used, roll_used = propagators(cache_slots, cache_store, cache_used, 0, h, p, grid, c_start)
             phi0 = stack[0]
             phi1 = stack[1]
@@ -450,13 +439,8 @@ def advance(state, t0, n_sub, h, cache_slots, cache_store, cache_used, grid,
             free = (phi0[2, 0] * x + phi0[2, 1] * w + phi0[2, 2] * current + phi0[2, 3] * v
                     + phi1[2, 1] * n0w + phi1[2, 3] * n0v)
             effective = (reference - free) * p[P_L] / phi1[2, 2]
-            voltage = laws.applied_voltage_V(effective, current, p[P_BRUSH], p[P_IBAND])
-            if voltage > p[P_VLIM]:
-                voltage = p[P_VLIM]
-                saturated = True
-            elif voltage < -p[P_VLIM]:
-                voltage = -p[P_VLIM]
-                saturated = True
+            voltage, clipped = converter_output(p, effective, current)
+            saturated = saturated or clipped
         if voltage != previous_voltage:  # the powers at the start depend on the voltage held
             powers_of(p, cosines, sines, grounds, c_start, w, current, v, voltage, p_start)
             previous_voltage = voltage
