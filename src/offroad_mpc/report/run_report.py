@@ -68,6 +68,8 @@ def loss_terms(records: Sequence[dict[str, Any]]) -> list[tuple[str, str, str]]:
     """The losses the records' ledgers hold, as (key, label, colour): the known ones of
     :data:`LEDGER_USES` in its order, then any other ``*_loss_J`` term, labelled by its key."""
     present = list(dict.fromkeys(k for r in records for k in r["energy_balance_J"]))
+    if not slip_modelled(records):  # the rigid ground's ledger carries a slip loss of zero
+        present = [k for k in present if "slip" not in k]
     known = [term for term in LEDGER_USES if term[0] in present]
     names = {key for key, _, _ in LEDGER_USES}
     others = [key for key in present if key.endswith("_loss_J") and key not in names]
@@ -76,8 +78,8 @@ def loss_terms(records: Sequence[dict[str, Any]]) -> list[tuple[str, str, str]]:
 
 
 def slip_modelled(records: Sequence[dict[str, Any]]) -> bool:
-    """Whether a ledger holds a wheel-slip loss (a plant that models slip)."""
-    return any("slip" in key for r in records for key in r["energy_balance_J"])
+    """Whether a ledger holds a wheel-slip loss (a run on a slip ground: the rigid ground's is zero)."""
+    return any("slip" in key and value for r in records for key, value in r["energy_balance_J"].items())
 
 LEDGER_STORES: tuple[tuple[str, str, str], ...] = (
     ("kinetic_energy_change_J", "kinetic energy", BLUISH_GREEN),
@@ -121,7 +123,8 @@ def summary_columns(window_s: float | None) -> list[page.Column]:
         page.Column("max_speed_mps", "v max [m/s]", two, description="maximum speed in the window"),
         page.Column("final_position_m", "x end [m]", two, description="position at the end of the window"),
         page.Column("stalled", "stalled", page.text),
-        page.Column("slip_warning", "slip warning", page.text, description="the wheels would slip (not modelled)"),
+        page.Column("slip_warning", "slip warning", page.text,
+                    description="the wheels slip beyond the curve's peak (rigid ground: would slip, not modelled)"),
     ]
 
 
