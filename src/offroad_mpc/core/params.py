@@ -1,4 +1,4 @@
-"""Robot and motor parameters (thesis Table 2-1 plus the assumed values of the design brief).
+"""Robot and motor parameters (thesis Table 2-1 plus the assumed values stated in docs/model.md).
 
 All quantities are SI; the unit is part of every field name. Values are validated on
 construction: a bad value raises :class:`offroad_mpc.core.errors.InputError` naming the field, the
@@ -9,22 +9,23 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError, model_validator
 
 from offroad_mpc.core.errors import InputError, input_error_from_validation
+from offroad_mpc.core.settings import STRICT, Settings
 
 GRAVITY_MPS2 = 9.81
 
 
-class RobotParams(BaseModel):
+class RobotParams(Settings):
     """Parameters of the two-motor robot.
 
     Defaults are the thesis's Table 2-1 (Dr Robot X80 with Canon FP-38 motors), with the
     damping ``b`` (not given in the thesis) assumed 1e-6 N m s/rad, and the regularisation bands
-    of the design brief for the sign functions of rolling resistance and brush drop.
+    of docs/model.md for the sign functions of rolling resistance and brush drop.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(**STRICT, frozen=True)
 
     mass_kg: float = Field(5.0, gt=0, le=1e4, description="gross mass m (3.5 kg curb + 1.5 kg payload)")
     rolling_resistance: float = Field(0.02, ge=0, lt=1, description="rolling resistance coefficient f")
@@ -60,8 +61,8 @@ class RobotParams(BaseModel):
         gt=0,
         le=1,
         description=(
-            "speed band over which rolling resistance and gearbox efficiency change sign; the brief "
-            "suggests 0.01 m/s, but inside the band the regularisation lets a stalled robot creep at "
+            "speed band over which rolling resistance and gearbox efficiency change sign; 0.01 m/s "
+            "would be a common choice, but inside the band the regularisation lets a stalled robot creep at "
             "up to the band speed, which would hide stalls (threshold 1 % of rated = 4.7 mm/s)"
         ),
     )

@@ -1,6 +1,6 @@
 """The plant: two identical PM DC motors with gearboxes driving the robot along a terrain profile.
 
-Per motor (design brief section 2, thesis 2-1, 2-2, 2-6 with the vehicle inertia folded in)::
+Per motor (thesis 2-1, 2-2, 2-6 with the vehicle inertia folded in; docs/model.md)::
 
     L_a dI/dt   = V_a - V_brush - R_a I - K_a w,        V_brush = 0.02 |V_a| s_I(I)
     J_eff dw/dt = K_a I - b w - T_mech
@@ -54,6 +54,22 @@ DEFAULT_STEP_S = SimulationSettings().integration_step_s
 _SLIP_CACHES: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 """The slip kernel's propagator caches by (parameters, step, grids): a plant is built per run."""
 
+
+def integration_step_s(params: RobotParams, requested_s: float = DEFAULT_STEP_S) -> float:
+    """The integration sub-step for a robot [s]: ``requested_s`` halved until the robot's time
+    constants are resolved.
+
+    The power quadrature needs the current transient resolved: a motor whose electrical time
+    constant L_a/R_a is shorter than the step gets the step halved until it is not (a 0.2 ms
+    motor at 0.25 ms closed its energy ledger to 2.6 % only). Halving keeps every period that is
+    a multiple of ``requested_s`` a multiple of the step.
+    """
+    step = float(requested_s)
+    while step > params.electrical_time_constant_s:
+        step /= 2.0
+    return step
+
+
 class Converter(str, Enum):
     """Which quantity the power converter imposes on the armature."""
 
@@ -100,12 +116,7 @@ class Plant:
             raise InputError(f"nominal_speed_mps = {nominal_speed_mps!r} is invalid (allowed range > 0)")
         self.params = params
         self.terrain = terrain
-        self.step_s = float(step_s)
-        # the power quadrature needs the current transient resolved: a motor whose electrical
-        # time constant L_a/R_a is shorter than the step gets the step halved until it is not
-        # (a 0.2 ms motor at 0.25 ms closed its energy ledger to 2.6 % only)
-        while self.step_s > params.electrical_time_constant_s:
-            self.step_s /= 2.0
+        self.step_s = integration_step_s(params, step_s)
         self.road_indexing: RoadIndexing = road_indexing
         self.nominal_speed_mps = nominal
         self._p = integrator.parameter_vector(params, nominal)
