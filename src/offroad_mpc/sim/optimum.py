@@ -84,7 +84,8 @@ def _dp(scenario: Scenario, road: Terrain, settings: OptimumSettings, dx: float,
                               multiplier_guess=multiplier_guess)[0]
     return optimal_crossing(scenario.robot, road, window_s=sim.window, objective=settings.objective,
                             speed_limit_mps=sim.speed_limit_mps, dx_m=dx, dv_mps=dv,
-                            terminal_speed_max_mps=settings.terminal_speed_max_mps, multiplier_guess=multiplier_guess)
+                            terminal_speed_max_mps=settings.terminal_speed_max_mps, multiplier_guess=multiplier_guess,
+                            traction_margin=scenario.planning.traction_margin)
 
 
 def _track(scenario: Scenario, road: Terrain, name: str, position, speed, voltage, current) -> RunSummary:
@@ -123,7 +124,8 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     if road.finish_m > COLLOCATION_MAX_M:
         return _long_route(scenario, road, plan, base, refinement, convergence, key)
     collocation = collocate(scenario.robot, road, plan, scenario.simulation.window, scenario.simulation.speed_limit_mps,
-                            settings.objective, settings.collocation_mesh_factor)
+                            settings.objective, settings.collocation_mesh_factor,
+                            traction_margin=scenario.planning.traction_margin)
     tracked = {"dp_plan": _track(scenario, road, "optimum_dp_tracked", plan.position_m, plan.speed_mps, plan.voltage_V,
                                  plan.current_A)}
     if collocation.success:

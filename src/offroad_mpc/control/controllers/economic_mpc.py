@@ -43,9 +43,10 @@ import numpy as np
 from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.control.planning import transitions as tr
 from offroad_mpc.control.planning.spatial_dp import (
-    RUN_UPS_M, Objective, Road, SpatialPlanner, ValueFunction, least_multiplier, plan_legs,
+    DEFAULT_TRACTION_MARGIN, RUN_UPS_M, Objective, Road, SpatialPlanner, ValueFunction, least_multiplier, plan_legs,
 )
 from offroad_mpc.core.errors import InputError
+from offroad_mpc.core.grounds import Ground
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.physics import laws
@@ -63,6 +64,15 @@ STOPPED_MPS = 1e-3
 
 LEVEL_CACHE = 8
 """Level-road value functions kept (one per time multiplier met in deadline searches)."""
+
+DEADLINE_MARGIN_S = 0.1
+"""The controller plans to arrive this much before the end of the window: a plan that meets the
+deadline to the millisecond misses it by a hair in a plant that is not its model (the slip plant:
+4 um short of the finish at 14 s on a level road of dry asphalt without it)."""
+
+DEADLINE_CHECK_PERIODS = 10
+"""With the finish in view, the planned arrival is checked against the deadline every this many
+control periods (a forward pass of the plan; a late one re-searches the multiplier)."""
 
 
 class EconomicMPC(Controller):
@@ -84,6 +94,7 @@ class EconomicMPC(Controller):
         window_s: float,
         replan_distance_m: float,
         name: str | None = None,
+        traction_margin: float = DEFAULT_TRACTION_MARGIN,
     ) -> None:
         if not (np.isfinite(horizon_s) and horizon_s > 0):
             raise InputError(f"economic_mpc.horizon_s = {horizon_s!r} is invalid (allowed range > 0 s)")
@@ -98,7 +109,8 @@ class EconomicMPC(Controller):
         self.window_s = float(window_s)
         self.replan_distance = float(replan_distance_m)
         # plan a little below the limit: the quasi-static plan does not see the electrical lag
-        self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps)
+        self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps,
+                                      traction_margin=traction_margin)
         self._constants = tr.robot_constants(params)
         if name:
             self.name = name
@@ -124,6 +136,7 @@ class EconomicMPC(Controller):
         self.run_up_m = 0.0
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
+        self._since_check = 0
 
     def engage(self) -> None:
         """Plan afresh from the next measurement (a supervisor hands over to this controller);
@@ -138,14 +151,14 @@ class EconomicMPC(Controller):
             return preview.terrain_as_planned(measurement.time_s, measurement.position_m, self.params.rated_speed_mps)
         return preview.terrain
 
-    def _level(self, length_m: float = LEVEL_CAP_M) -> tuple[ValueFunction, float]:
-        """The level road's value function over ``length_m`` (at most :data:`LEVEL_CAP_M`) and its
-        cruise cost [J/m] at the current multiplier."""
+    def _level(self, length_m: float = LEVEL_CAP_M, ground: Ground | None = None) -> tuple[ValueFunction, float]:
+        """The level road's value function over ``length_m`` (at most :data:`LEVEL_CAP_M`) on
+        ``ground`` (default: rigid) and its cruise cost [J/m] at the current multiplier."""
         cap = max(min(float(length_m), LEVEL_CAP_M), 4 * self.planner.dx)
-        key = (self.multiplier, cap)
+        key = (self.multiplier, cap, None if ground is None else ground.name)
         cached = self._levels.get(key)
         if cached is None:
-            road = Road.of(Terrain.from_segments([(cap, 0.0)], name="level"), 0.0, cap, self.planner.dx)
+            road = Road.of(Terrain.from_segments([(cap, 0.0)], name="level", ground=ground), 0.0, cap, self.planner.dx)
             value = self.planner.values(road, self.multiplier)
             # the cruise cost per metre: the growth of the least cost-to-go over the first half of the cap
             half = int(np.searchsorted(road.position_m, 0.5 * cap))
@@ -180,7 +193,7 @@ class EconomicMPC(Controller):
         rest = terrain.finish_m - window_end
         if rest <= 1e-9:
             return None
-        level, cruise = self._level(terrain.finish_m)
+        level, cruise = self._level(terrain.finish_m, terrain.grounds[-1])
         positions = level.road.position_m
         if rest >= positions[-1]:
             # beyond the cap: the cap's values plus the same cruise cost for every speed
@@ -199,7 +212,7 @@ class EconomicMPC(Controller):
             legs = plan_legs(self.planner, terrain, run_up)
             if legs is not None:
                 self.phase, self.run_up_m = "run_up", run_up
-                level = Terrain.from_segments([(run_up, 0.0)], name="run-up")
+                level = Terrain.from_segments([(run_up, 0.0)], name="run-up", ground=terrain.grounds[0])
                 self._run_up_value = self.planner.values(Road.of(level, 0.0, run_up, self.planner.dx),
                                                          terminal_speed_max_mps=0.0)
                 self._replan(measurement, preview, terrain, start=-run_up, end=end, check_deadline=False)
@@ -237,12 +250,20 @@ class EconomicMPC(Controller):
         return arrival
 
     def _late(self, measurement: Measurement, terrain: Terrain) -> bool:
-        return self._arrival(measurement, terrain) > self.window_s
+        return self._arrival(measurement, terrain) > self.window_s - DEADLINE_MARGIN_S
 
     def _search_deadline(self, measurement: Measurement, terrain: Terrain, road: Road, end: float) -> None:
         """The least ``lambda`` whose plan from the measured state arrives within the window; with
         none, the deadline is dropped (relaxation 1)."""
         self.deadline_searches += 1
+        if not np.isfinite(self._arrival(measurement, terrain)):
+            # infeasible from the measured state: no multiplier helps (the feasible set does not depend
+            # on it), the search would end at lambda = 0 after a dozen value functions
+            self.deadline_relaxed_steps += 1
+            if self.multiplier != 0.0:
+                self.multiplier = 0.0
+                self._value = self.planner.values(road, 0.0, self._terminal(terrain, end))
+            return
         values: dict[float, ValueFunction] = {}
 
         def duration(multiplier: float) -> float:
@@ -250,7 +271,8 @@ class EconomicMPC(Controller):
             self._value = values[multiplier] = self.planner.values(road, multiplier, self._terminal(terrain, end))
             return self._arrival(measurement, terrain) - measurement.time_s
 
-        multiplier, found = least_multiplier(duration, self.window_s - measurement.time_s, start=self.multiplier)
+        multiplier, found = least_multiplier(duration, self.window_s - DEADLINE_MARGIN_S - measurement.time_s,
+                                             start=self.multiplier)
         if not found:
             multiplier = 0.0
             self.deadline_relaxed_steps += 1
@@ -290,6 +312,14 @@ class EconomicMPC(Controller):
                 or (not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance)):
             self._road_key = key
             self._replan(measurement, preview, terrain)
+        elif sees_finish:
+            # with the finish in view nothing is re-planned; a plan that arrives just in time can
+            # still fall behind it (the plant is not the plan's model): the deadline is re-checked
+            self._since_check += 1
+            if self._since_check >= DEADLINE_CHECK_PERIODS:
+                self._since_check = 0
+                if self._late(measurement, terrain):
+                    self._search_deadline(measurement, terrain, self._value.road, self._window_end)
         return self._command(self._value, x, max(measurement.ground_speed_mps, 0.0), measurement)
 
     def _hold(self, measurement: Measurement, terrain: Terrain) -> float:
@@ -310,20 +340,30 @@ class EconomicMPC(Controller):
         road = value.road
         p = self.params
         j = int(np.searchsorted(road.position_m, x + 1e-9))
+        peaks, rollings = road.grounds()
         if j >= len(road.position_m):  # beyond the road's end: coast
-            return self._voltage(0.0, measurement, tr.load_torque(self._constants, 0.0), sign)
-        slope = road.slope_rad[j - 1] if j > 0 else road.slope_rad[0]
+            load = self.planner.step_limits(0.0, peaks[-1], rollings[-1])[0]
+            return self._voltage(0.0, measurement, load, sign)
+        step = j - 1 if j > 0 else 0
+        slope = road.slope_rad[step]
         ds = road.position_m[j] - x
-        if ds < 0.25 * self.planner.dx and j + 1 < len(road.position_m) and road.slope_rad[j] == slope:
+        same_ground = j + 1 < len(road.position_m) and peaks[j] == peaks[step] and (
+            rollings[j] == rollings[step] or (np.isnan(rollings[j]) and np.isnan(rollings[step])))
+        if ds < 0.25 * self.planner.dx and same_ground and road.slope_rad[j] == slope:
             j += 1  # a step too short to steer: plan to the next node
             ds = road.position_m[j] - x
-        load = tr.load_torque(self._constants, slope)
-        best, control, kind = self.planner.best_control(value, j, slope, ds, v)
+        ground = (peaks[step], rollings[step], road.curve_table()[step])
+        load, static, grip = self.planner.step_limits(slope, *ground)
+        best, control, kind = self.planner.best_control(value, j, slope, ds, v, *ground)
         if not np.isfinite(best):
             self.infeasible_steps += 1
-            lower, upper = tr.current_bounds(self._constants, load, ds, v, self.planner.speed_limit)
-            if np.isnan(lower):  # too fast to keep the limit: brake as hard as the converter can
-                return -p.voltage_limit_V
+            lower, upper = tr.current_bounds(self._constants, load, ds, v, self.planner.speed_limit, static, grip)
+            if np.isnan(lower):
+                if not np.isfinite(grip):  # too fast to keep the limit: brake as hard as the converter can
+                    return -p.voltage_limit_V
+                # on a slip ground, as hard as the traction allows (harder locks the wheels)
+                braking = tr.current_for_force(self._constants, load, static, self._constants[tr.C_RATIO] * v, -grip)
+                return self._voltage(max(braking, -p.current_limit_A), measurement, load, sign)
             return self._voltage(upper, measurement, load, sign)  # too slow: the strongest acceleration allowed
         if kind == 1:
             return float(control)  # the converter's limit held
