@@ -73,7 +73,7 @@ def test_map_stops_at_what_it_has_not_seen_and_learns_the_ditch_near_the_edge():
     for position in np.arange(0.0, 0.71, 0.05):  # far from the edge (threshold 0.28 m with h = 0.3 m)
         scan = sensor.scan(0.0, position)
         world.add_scan(position, 0.0, 0.0, scan.beam_angles_rad, scan.ranges_m)
-        world.add_contact(position, 0.0, 0.0, 0.25)
+        world.add_contact(position, 0.0)
     mean, std = world.elevation()
     face = (world.centres() > EDGE_M + 0.05) & (world.centres() < FACE_END_X - 0.3)
     assert np.all(np.isnan(mean[face])) and np.all(np.isinf(std[face]))  # unknown, not level

@@ -106,12 +106,10 @@ class TerrainMap:
         sigma = max(self.sensor.range_noise_m, 1e-4)  # a noiseless sensor still quantises; keeps weights finite
         self.add_points(ox + r * np.cos(theta), oz + r * np.sin(theta), (sigma * np.sin(theta)) ** 2 + 1e-8, r)
 
-    def add_contact(self, contact_x_m: float, contact_z_m: float, pitch_rad: float, wheelbase_m: float) -> None:
-        """The ground under the robot is known to its wheels: the drive contact and, along the body,
-        the front contact a wheelbase ahead (deviation 1 mm)."""
-        x = np.array([contact_x_m, contact_x_m + wheelbase_m * math.cos(pitch_rad)])
-        z = np.array([contact_z_m, contact_z_m + wheelbase_m * math.sin(pitch_rad)])
-        self.add_points(x, z, np.full(2, 1e-6), np.zeros(2))
+    def add_contact(self, contact_x_m: float, contact_z_m: float) -> None:
+        """The ground under the drive wheels is known to them (deviation 1 mm). Only there: the body
+        pitches with the slope under the drive axle, so nothing ahead of it is known from contact."""
+        self.add_points(np.array([contact_x_m]), np.array([contact_z_m]), np.full(1, 1e-6), np.zeros(1))
 
     # ------------------------------------------------------------------ estimate
     def elevation(self) -> tuple[np.ndarray, np.ndarray]:

@@ -7,6 +7,7 @@ on the converter until the next call. Controllers never integrate the plant.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -34,11 +35,16 @@ class Preview:
 
     In the thesis's time-indexed reproduction mode the road is a function of time; the preview
     then reports the slope the robot will see at future times, as the Simulink model did.
+
+    A road mapped while moving (:mod:`offroad_mpc.control.terrain_map`) is known only up to
+    ``known_until_m``; beyond it ``terrain`` is continued level so that it is a whole road, and a
+    controller that can tell must not rely on it. The true road is known everywhere (``inf``).
     """
 
     terrain: Terrain
     road_indexing: str = "position"
     nominal_speed_mps: float = 0.0
+    known_until_m: float = math.inf
 
     def slope_at_positions(self, positions_m: np.ndarray) -> np.ndarray:
         """Slope [rad] at path positions (position-indexed road)."""
@@ -78,11 +84,15 @@ class Controller(ABC):
         The converter it commands: voltage (V) or current (A).
     period_s
         Its own sample time [s]; the command is held in between.
+    uses_preview
+        Whether it reads the road ahead from the preview.
     """
 
     name: str
     manipulated_variable: Converter
     period_s: float
+    uses_preview: bool = False
+    """Whether it reads the road ahead (a sensed world builds a map only for those that do)."""
 
     def reset(self) -> None:
         """Forget internal state before a new run."""

@@ -20,6 +20,13 @@ gives that current at mid-period speed.
 * **When the road it sees cannot be crossed from rest at the start**, it tries a run-up backwards
   onto the level road behind the start (the planner's :func:`plan_legs`, the same run-ups as the
   optimum's) and drives it first; if none helps it does not start, and says so.
+* **A road mapped while moving** (``Preview.known_until_m`` finite): the window ends where the map's
+  knowledge does, and there the plan must be able to stop (terminal speed 0: what lies beyond may
+  be a drop it cannot climb out of); it re-plans whenever a new map is published. When a re-plan
+  finds no speed at all at its next node from which the road it sees can be driven (a climb it
+  cannot make), it stops (``phase`` "hold") and says so in ``decision``.
+* **A planning model that changes while it drives** (:meth:`EconomicMPC.update_planning_model`:
+  an online estimate of the robot, a margin below the speed limit): the next step re-plans with it.
 * **When the measured state is outside the feasible set** (slower than a climb ahead needs, or
   too fast to keep the speed limit before a drop), the controller relaxes in this order and counts
   each in its summary: (1) the deadline (``lambda`` back to zero), (2) the goal: it accelerates as
@@ -51,6 +58,7 @@ class EconomicMPC(Controller):
 
     name = "economic_mpc"
     manipulated_variable = Converter.VOLTAGE
+    uses_preview = True
 
     def __init__(
         self,
@@ -78,6 +86,9 @@ class EconomicMPC(Controller):
         self.speed_limit = float(speed_limit_mps)
         self.window_s = float(window_s)
         self.replan_distance = float(replan_distance_m)
+        self.speed_margin = float(speed_margin_mps)
+        self.dv_mps = float(dv_mps)
+        self.model_version = 0
         # plan a little below the limit: the quasi-static plan does not see the electrical lag
         self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps)
         self._constants = tr.robot_constants(params)
@@ -105,6 +116,28 @@ class EconomicMPC(Controller):
         self.run_up_m = 0.0
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
+        self._map_edge = False
+        self.map_limited_replans = 0
+        self.model_updates = 0
+
+    def update_planning_model(self, params: RobotParams, speed_margin_mps: float | None = None) -> None:
+        """Plan with ``params`` from now on (e.g. an online estimate of the robot) and, if given, plan
+        ``speed_margin_mps`` below the speed limit; the next step re-plans."""
+        margin = self.speed_margin if speed_margin_mps is None else float(speed_margin_mps)
+        if not (np.isfinite(margin) and 0 <= margin < self.speed_limit):
+            raise InputError(f"economic_mpc.speed_margin_mps = {margin!r} is invalid "
+                             f"(allowed range [0, {self.speed_limit:g}) m/s)")
+        self.params = params
+        self.speed_margin = margin
+        self.planner = SpatialPlanner(params, self.objective, self.speed_limit - margin, self.planner.dx, self.dv_mps)
+        self._constants = tr.robot_constants(params)
+        self._level = None
+        self.model_version += 1
+        self.model_updates += 1
+        if self._run_up_value is not None:
+            level = Terrain.from_segments([(self.run_up_m, 0.0)], name="run-up")
+            self._run_up_value = self.planner.values(Road.of(level, 0.0, self.run_up_m, self.planner.dx),
+                                                     terminal_speed_max_mps=0.0)
 
     # ------------------------------------------------------------------ planning
     def _terrain(self, preview: Preview, measurement: Measurement) -> Terrain:
@@ -156,8 +189,12 @@ class EconomicMPC(Controller):
             start = math.floor(measurement.position_m / dx + 1e-9) * dx
         if end is None:
             end = min(terrain.finish_m, start + max(self.preview_distance_m, 2 * dx))
+        self._map_edge = preview.known_until_m < end - 1e-9
+        if self._map_edge:  # plan only over what is known, and be able to stop where that ends
+            end = max(preview.known_until_m, start + 2 * dx)
+            self.map_limited_replans += 1
         road = Road.of(terrain, start, end, dx)
-        self._value = self.planner.values(road, self.multiplier, self._terminal(terrain, end))
+        self._value = self._values(road, terrain, end)
         self._window_end = end
         self.replans += 1
         if check_deadline and self._late(measurement, terrain):
@@ -171,8 +208,9 @@ class EconomicMPC(Controller):
             return np.inf
         arrival = measurement.time_s + plan.time_s[-1]
         rest = terrain.finish_m - self._window_end
-        if rest > 1e-9:
-            arrival += rest / max(plan.speed_mps[-1], 1e-3)  # at the speed it leaves the window with
+        if rest > 1e-9:  # at the speed it leaves the window with (at a map's edge: it goes on at the rated speed)
+            leaving = max(plan.speed_mps[-1], self.params.rated_speed_mps if self._map_edge else 1e-3)
+            arrival += rest / leaving
         return arrival
 
     def _late(self, measurement: Measurement, terrain: Terrain) -> bool:
@@ -186,7 +224,7 @@ class EconomicMPC(Controller):
 
         def duration(multiplier: float) -> float:
             self.multiplier = multiplier
-            self._value = values[multiplier] = self.planner.values(road, multiplier, self._terminal(terrain, end))
+            self._value = values[multiplier] = self._values(road, terrain, end)
             return self._arrival(measurement, terrain) - measurement.time_s
 
         multiplier, found = least_multiplier(duration, self.window_s - measurement.time_s, start=self.multiplier)
@@ -194,7 +232,21 @@ class EconomicMPC(Controller):
             multiplier = 0.0
             self.deadline_relaxed_steps += 1
         self.multiplier = multiplier
-        self._value = values.get(multiplier) or self.planner.values(road, multiplier, self._terminal(terrain, end))
+        self._value = values.get(multiplier) or self._values(road, terrain, end)
+
+    def _values(self, road: Road, terrain: Terrain, end: float) -> ValueFunction:
+        """The cost-to-go on the window: to rest at a map's edge, else onto the level road beyond."""
+        if self._map_edge:
+            return self.planner.values(road, self.multiplier, terminal_speed_max_mps=0.0)
+        return self.planner.values(road, self.multiplier, self._terminal(terrain, end))
+
+    def _cannot_cross(self, measurement: Measurement) -> bool:
+        """No speed at the next node of the window from which its road can be driven."""
+        road = self._value.road
+        j = int(np.searchsorted(road.position_m, measurement.position_m + 1e-9))
+        if j >= len(road.position_m):
+            return False
+        return not self._value.low_speed[j] <= self._value.high_speed[j]
 
     def _plan_from(self, measurement: Measurement):
         """The plan from the measured state along the current value function's road."""
@@ -208,7 +260,7 @@ class EconomicMPC(Controller):
     # ------------------------------------------------------------------ control
     def step(self, measurement: Measurement, preview: Preview) -> float:
         terrain = self._terrain(preview, measurement)
-        key = (id(preview.terrain), preview.road_indexing)
+        key = (id(preview.terrain), preview.road_indexing, self.model_version)
         if self._value is None:
             self._road_key = key
             self._start(measurement, preview, terrain)
@@ -222,10 +274,15 @@ class EconomicMPC(Controller):
             self.phase = "cross"
         x = measurement.position_m
         sees_finish = self._window_end >= terrain.finish_m - 1e-9
-        if (key != self._road_key or preview.road_indexing == "time"
-                or (not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance)):
+        moved_on = not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance
+        if key != self._road_key or preview.road_indexing == "time" or (moved_on and not self._map_edge):
             self._road_key = key
             self._replan(measurement, preview, terrain)
+            if math.isfinite(preview.known_until_m) and self._cannot_cross(measurement):
+                self.phase = "hold"
+                self.decision = (f"cannot cross the road it has mapped up to x = {self._window_end:.2f} m "
+                                 f"(no speed at x = {x:.2f} m makes it): stops")
+                return self._hold(measurement, terrain)
         return self._command(self._value, x, max(measurement.ground_speed_mps, 0.0), measurement)
 
     def _hold(self, measurement: Measurement, terrain: Terrain) -> float:
@@ -296,6 +353,10 @@ class EconomicMPC(Controller):
             "infeasible_steps": self.infeasible_steps,
             "run_up_m": self.run_up_m,
             "decision": self.decision,
+            "cannot_cross": self.phase == "hold",
+            "map_limited_replans": self.map_limited_replans,
+            "model_updates": self.model_updates,
+            "planned_speed_margin_mps": self.speed_margin,
             "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
             "replan_time_max_ms": float(np.max(self.replan_times) * 1e3) if self.replan_times else None,
         }

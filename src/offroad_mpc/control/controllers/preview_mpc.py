@@ -160,6 +160,7 @@ class PreviewMPC(Controller):
         self.period_s = float(period_s)
         self.horizon = int(horizon)
         self.use_preview = bool(preview)
+        self.uses_preview = self.use_preview
         self.preview_iterations = int(preview_iterations)
         self.relaxation = 0.5
         self.move_tolerance = 1e-4 * design.mv_limit  # 0.43 mV for MPC-V, 0.8 mA for MPC-I
@@ -191,6 +192,12 @@ class PreviewMPC(Controller):
         self.preview_converged = []
         self.step_solve_times = []
         self._voltage_integral = 0.0
+
+    def update_planning_model(self, params: RobotParams, speed_margin_mps: float | None = None) -> None:
+        """Preview the load from now on with ``params``'s mass and rolling resistance (an online
+        estimate); the prediction model (``J_eff``, the motor) stays the design's. MPC-V and MPC-I
+        have no speed-limit constraint: ``speed_margin_mps`` does not apply."""
+        self.loads = TerrainLoadPreview(params, self.period_s)
 
     def measured_outputs(self, measurement: Measurement) -> np.ndarray:
         """The outputs the design measures (MPC-V: w, I; MPC-I: chi_1, w)."""

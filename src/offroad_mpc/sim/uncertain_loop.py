@@ -1,0 +1,152 @@
+"""The uncertain world around a controller: what its sensors tell it and how late its commands act.
+
+:class:`SensedLoop` sits between the simulator and a controller, as the drive's electronics do. From
+the true state it makes the measurement a real drive has:
+
+* **encoder**: the wheel angle (true path position over the TRUE wheel radius: no slip) quantised
+  to ``encoder_counts_per_wheel_rev``; position = counts x the NOMINAL radius (a wrong radius is an
+  odometry scale error); speed = counts over the last ``speed_window_s`` over that window;
+* **current**: the true current plus Gaussian noise;
+* **pose**: dead reckoning of the side-view position from the encoder distance and the body
+  pitch (an inclinometer, taken as exact);
+* **road**: with ``sensor.preview = "sensed"``, terrain-aware controllers see only the map built
+  from the range sensor's scans (:class:`offroad_mpc.sim.terrain_sensor.TerrainSensor`,
+  :class:`offroad_mpc.control.terrain_map.TerrainMap`), published when it changed enough;
+  ``"perfect"`` gives them the true road;
+
+and it delays the controller's command by ``command_delay_periods`` scenario control periods (for a
+controller of another period, the same time rounded to its periods). The plant and its integration
+are untouched: this is a wrapper, not a second kernel.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
+from offroad_mpc.control.terrain_map import TerrainMap
+from offroad_mpc.core.params import RobotParams
+from offroad_mpc.core.terrain import Terrain
+from offroad_mpc.core.uncertainty import UncertaintySettings
+from offroad_mpc.sim.terrain_sensor import TerrainSensor
+
+
+class SensedLoop(Controller):
+    """``inner`` driving the ``true`` robot while believing it is ``nominal`` (see the module docstring).
+
+    Parameters
+    ----------
+    inner
+        The controller.
+    true_robot, nominal_robot
+        The plant's parameters and the ones the controller (and its odometry) assume.
+    settings
+        Sensor, map and measurement settings.
+    control_period_s
+        The scenario's control period: the unit of the command delay [s].
+    seed
+        Seed of the sensor's range noise and the current noise.
+    """
+
+    def __init__(self, inner: Controller, true_robot: RobotParams, nominal_robot: RobotParams,
+                 settings: UncertaintySettings, control_period_s: float, seed: int = 0) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.manipulated_variable = inner.manipulated_variable
+        self.period_s = inner.period_s
+        self.uses_preview = inner.uses_preview
+        self.true_robot = true_robot
+        self.nominal = nominal_robot
+        self.settings = settings
+        self.seed = int(seed)
+        m = settings.measurement
+        self.delay = int(round(m.command_delay_periods * control_period_s / self.period_s))
+        counts = m.encoder_counts_per_wheel_rev
+        self.angle_step = None if counts is None else 2 * math.pi / counts
+        self.window = max(1, int(round(m.speed_window_s / self.period_s)))
+        self.scan_every = max(1, int(round(1.0 / (settings.sensor.update_hz * self.period_s))))
+        self.reset()
+
+    def reset(self) -> None:
+        self.rng = np.random.default_rng(self.seed)
+        self.inner.reset()
+        self.commands: deque[float] = deque([0.0] * self.delay)
+        self.positions: deque[float] = deque(maxlen=self.window + 1)
+        self.sensor: TerrainSensor | None = None
+        self.map: TerrainMap | None = None
+        self.preview: Preview | None = None
+        self.believed_x = 0.0
+        self.believed_z = 0.0
+        self.last_position = 0.0
+        self.steps = 0
+        self.scans = 0
+        self.publications = 0
+
+    def measure(self, true: Measurement, terrain: Terrain) -> Measurement:
+        """The measurement the drive has in the true state ``true``."""
+        angle = true.position_m / self.true_robot.wheel_radius_m
+        if self.angle_step is not None:
+            angle = math.floor(angle / self.angle_step + 1e-9) * self.angle_step
+        position = angle * self.nominal.wheel_radius_m
+        self.positions.append(position)
+        span = (len(self.positions) - 1) * self.period_s
+        speed = (self.positions[-1] - self.positions[0]) / span if span > 0 else 0.0
+        noise = self.settings.measurement.current_noise_A
+        current = true.armature_current_A + (self.rng.normal(0.0, noise) if noise > 0 else 0.0)
+        pitch = float(terrain.slope_at(true.position_m))
+        travelled = position - self.last_position
+        self.believed_x += travelled * math.cos(pitch)
+        self.believed_z += travelled * math.sin(pitch)
+        self.last_position = position
+        return Measurement(time_s=true.time_s, position_m=position,
+                           motor_speed_rad_s=self.nominal.motor_speed_rad_s(speed), armature_current_A=current,
+                           armature_voltage_V=true.armature_voltage_V, ground_speed_mps=speed)
+
+    def sensed_preview(self, true: Measurement, sensed: Measurement, terrain: Terrain) -> Preview:
+        """The map's road (scanning when due)."""
+        if self.sensor is None:
+            self.sensor = TerrainSensor(terrain, self.settings.sensor, np.random.default_rng(self.seed + 1))
+            self.map = TerrainMap(self.settings.map, self.settings.sensor,
+                                  extent_m=terrain.finish_m + self.settings.sensor.range_m + 2.0)
+        if self.steps % self.scan_every == 0:
+            pitch = float(terrain.slope_at(true.position_m))
+            scan = self.sensor.scan(true.time_s, true.position_m)
+            self.map.add_scan(self.believed_x, self.believed_z, pitch, scan.beam_angles_rad, scan.ranges_m)
+            self.map.add_contact(self.believed_x, self.believed_z)
+            self.scans += 1
+            road = self.map.publish(self.believed_x, sensed.position_m, terrain.finish_m)
+            if road is not None:
+                self.preview = Preview(road.terrain, known_until_m=road.known_until_m)
+                self.publications += 1
+        if self.preview is None:  # nothing known yet: a road known only where the robot stands
+            self.preview = Preview(Terrain.from_segments([(terrain.finish_m, 0.0)], name="unknown"),
+                                   known_until_m=sensed.position_m)
+        return self.preview
+
+    def step(self, measurement: Measurement, preview: Preview) -> float:
+        sensed = self.measure(measurement, preview.terrain)
+        seen = preview
+        if self.uses_preview and self.settings.sensor.preview == "sensed":
+            seen = self.sensed_preview(measurement, sensed, preview.terrain)
+        self.steps += 1
+        command = self.inner.step(sensed, seen)
+        if not self.delay:
+            return command
+        self.commands.append(command)
+        return self.commands.popleft()
+
+    def describe(self) -> dict[str, Any]:
+        out = dict(self.inner.describe())
+        out["uncertainty"] = {
+            "preview": self.settings.sensor.preview if self.uses_preview else "not used",
+            "scans": self.scans,
+            "map_publications": self.publications,
+            "command_delay_periods_own": self.delay,
+            "encoder_counts_per_wheel_rev": self.settings.measurement.encoder_counts_per_wheel_rev,
+            "current_noise_A": self.settings.measurement.current_noise_A,
+        }
+        return out

@@ -1,0 +1,49 @@
+"""One run in the uncertain world: a named scheme, designed for the nominal robot, drives a true one."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from offroad_mpc.control.controllers.adaptive import EstimatingController
+from offroad_mpc.control.controllers.base import Controller
+from offroad_mpc.control.controllers.schemes import build_controller
+from offroad_mpc.control.load_estimation import LoadEstimator
+from offroad_mpc.core.params import RobotParams
+from offroad_mpc.core.scenario import Scenario
+from offroad_mpc.core.terrain import Terrain
+from offroad_mpc.core.uncertainty import UncertaintySettings
+from offroad_mpc.physics.plant import build_plant
+from offroad_mpc.sim.metrics import signals
+from offroad_mpc.sim.runner import RunResult
+from offroad_mpc.sim.simulate import simulate
+from offroad_mpc.sim.summary import summarize
+from offroad_mpc.sim.uncertain_loop import SensedLoop
+
+
+def uncertain_controller(scenario: Scenario, scheme: str, true_robot: RobotParams, settings: UncertaintySettings,
+                         seed: int) -> SensedLoop:
+    """The scheme built for the scenario's (nominal) robot, with online estimation where it plans
+    with a model (and ``settings.estimation``), inside the sensed loop."""
+    controller: Controller = build_controller(scheme, scenario)
+    if settings.estimation and hasattr(controller, "update_planning_model"):
+        spread = settings.spread
+        estimator = LoadEstimator(scenario.robot, spread.standard_deviation("mass"),
+                                  spread.standard_deviation("rolling_resistance"), controller.period_s,
+                                  current_noise_A=settings.measurement.current_noise_A)
+        controller = EstimatingController(controller, scenario.robot, estimator, scenario.simulation.speed_limit_mps,
+                                          base_margin_mps=float(getattr(controller, "speed_margin", 0.0)))
+    return SensedLoop(controller, true_robot, scenario.robot, settings, scenario.simulation.control_period_s, seed)
+
+
+def run_uncertain(scenario: Scenario, scheme: str, true_robot: RobotParams, settings: UncertaintySettings,
+                  seed: int = 0, terrain: Terrain | None = None,
+                  progress: Callable[[float], None] | None = None) -> RunResult:
+    """Simulate ``scheme`` (designed for ``scenario.robot``) on the plant of ``true_robot``."""
+    road = terrain or scenario.build_terrain()
+    loop = uncertain_controller(scenario, scheme, true_robot, settings, seed)
+    plant = build_plant(scenario.with_changes(robot=true_robot), road)
+    trajectory = simulate(plant, loop, scenario.simulation.duration_s, progress)
+    sig = signals(trajectory)
+    result = RunResult(scheme, trajectory, sig, summarize(trajectory, scenario.simulation, sig))
+    result.controller = loop
+    return result
