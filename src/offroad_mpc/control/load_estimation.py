@@ -91,13 +91,18 @@ class LoadEstimator:
         # plus a floor for what the model does not capture (the nominal K, r, eta, the map's slope)
         filtered = p.torque_constant_Nm_per_A * current_noise_A * math.sqrt(self.period_s / (2 * self.filter_s))
         self.noise_floor = filtered ** 2 + (1e-4) ** 2
+        self.level_load_Nm = laws.shaft_load_torque_Nm(
+            laws.static_wheel_torque_Nm(p.weight_N * p.wheel_radius_m / p.motor_count, p.rolling_resistance, 0.0, 1.0,
+                                        1.0), 1.0, p.gearbox_efficiency, p.gear_ratio)
         self.reset()
 
     def reset(self) -> None:
         self.theta = self.prior.copy()
         self.covariance = self.prior_covariance.copy()
         self._filtered: np.ndarray | None = None
-        self.noise_variance = self.noise_floor
+        # until the innovations say otherwise, the regression is taken to be as uncertain as a
+        # quarter of the nominal robot's level-road load (a cautious start)
+        self.noise_variance = max(self.noise_floor, (0.25 * self.level_load_Nm) ** 2)
         self.samples = 0
 
     def estimate(self) -> LoadEstimate:

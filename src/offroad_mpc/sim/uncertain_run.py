@@ -20,18 +20,26 @@ from offroad_mpc.sim.summary import summarize
 from offroad_mpc.sim.uncertain_loop import SensedLoop
 
 
+BREAKAWAY_MPS2 = 0.1
+"""Breakaway acceleration of the economic MPC in the uncertain world [m/s^2] (see its docstring)."""
+
+
 def uncertain_controller(scenario: Scenario, scheme: str, true_robot: RobotParams, settings: UncertaintySettings,
                          seed: int) -> SensedLoop:
     """The scheme built for the scenario's (nominal) robot, with online estimation where it plans
     with a model (and ``settings.estimation``), inside the sensed loop."""
     controller: Controller = build_controller(scheme, scenario)
+    if hasattr(controller, "breakaway_acceleration_mps2"):
+        controller.breakaway_acceleration_mps2 = BREAKAWAY_MPS2
     if settings.estimation and hasattr(controller, "update_planning_model"):
         spread = settings.spread
         estimator = LoadEstimator(scenario.robot, spread.standard_deviation("mass"),
                                   spread.standard_deviation("rolling_resistance"), controller.period_s,
                                   current_noise_A=settings.measurement.current_noise_A)
         controller = EstimatingController(controller, scenario.robot, estimator, scenario.simulation.speed_limit_mps,
-                                          base_margin_mps=float(getattr(controller, "speed_margin", 0.0)))
+                                          base_margin_mps=float(getattr(controller, "speed_margin", 0.0)),
+                                          reaction_time_s=controller.period_s + settings.measurement.command_delay_periods
+                                          * scenario.simulation.control_period_s)
     return SensedLoop(controller, true_robot, scenario.robot, settings, scenario.simulation.control_period_s, seed)
 
 

@@ -9,8 +9,12 @@ the inner controller gets the new one. What it plans with is **pessimistic**:
 * the robot is ``pessimism_sigmas`` standard deviations heavier and rolls that much harder than the
   estimate: it needs the most momentum for each climb and brakes hardest on each drop (a
   tightened model; with a heavy robot's plan the lighter true one arrives with momentum to spare);
-* the speed limit is planned ``base_margin + margin_gain x (sigma_m / m) x limit`` below the limit
-  (the relative mass deviation scales the unmodelled part of the load on a drop).
+* the speed limit is planned ``base_margin + pessimism_sigmas x (sigma_m / m) x g x reaction_time_s``
+  below the limit: the speed an unmodelled share ``k sigma_m / m`` of the weight can add on the
+  steepest drop (``sin(alpha) <= 1``) before the feedback reacts (one control period plus the
+  command delay). A wider margin costs energy by physics: on a drop that the converter cannot
+  hold by regenerative braking alone, planning below the limit means braking with current drawn
+  from the battery.
 
 As the estimate converges, both shrink towards the nominal plan, but never below
 ``min_relative_std`` (3 %) of the estimate: the recursive deviation counts only the noise, while the
@@ -43,7 +47,7 @@ class EstimatingController(Controller):
     """``inner`` planning with the online load estimate (see the module docstring)."""
 
     def __init__(self, inner: Controller, nominal: RobotParams, estimator: LoadEstimator, speed_limit_mps: float,
-                 base_margin_mps: float, pessimism_sigmas: float = 2.0, margin_gain: float = 0.5,
+                 base_margin_mps: float, reaction_time_s: float, pessimism_sigmas: float = 2.0,
                  update_tolerance: float = 0.02, min_update_interval_s: float = 0.25,
                  min_relative_std: float = 0.03) -> None:
         if not hasattr(inner, "update_planning_model"):
@@ -60,7 +64,7 @@ class EstimatingController(Controller):
         self.speed_limit = float(speed_limit_mps)
         self.base_margin = float(base_margin_mps)
         self.sigmas = float(pessimism_sigmas)
-        self.margin_gain = float(margin_gain)
+        self.reaction_time = float(reaction_time_s)
         self.tolerance = float(update_tolerance)
         self.min_interval = float(min_update_interval_s)
         self.min_relative_std = float(min_relative_std)
@@ -77,7 +81,8 @@ class EstimatingController(Controller):
             rolling_load_std_kg=max(estimate.rolling_load_std_kg, floor * estimate.rolling_load_kg))
         robot = estimate.robot(self.nominal, self.sigmas)
         relative = estimate.mass_std_kg / max(estimate.mass_kg, 1e-9)
-        margin = min(0.5 * self.speed_limit, self.base_margin + self.margin_gain * relative * self.speed_limit)
+        extra = self.sigmas * relative * self.nominal.gravity_mps2 * self.reaction_time
+        margin = min(0.5 * self.speed_limit, self.base_margin + extra)
         return robot, margin
 
     def _apply(self, estimate: LoadEstimate, time_s: float, force: bool = False) -> None:

@@ -27,6 +27,11 @@ gives that current at mid-period speed.
   cannot make), it stops (``phase`` "hold") and says so in ``decision``.
 * **A planning model that changes while it drives** (:meth:`EconomicMPC.update_planning_model`:
   an online estimate of the robot, a margin below the speed limit): the next step re-plans with it.
+* **Breakaway** (``breakaway_acceleration_mps2``, off unless set; the uncertain world sets it):
+  creeping to a drop's edge is the energy-optimal approach, and there a plan with a slightly wrong
+  model (a map slope 1 deg off is most of the rolling load) holds a current that does not move the
+  robot. Below :data:`CREEP_SPEED_MPS` the held current is then at least the one that accelerates
+  the planning robot at that rate on the mapped slope (level if it falls).
 * **When the measured state is outside the feasible set** (slower than a climb ahead needs, or
   too fast to keep the speed limit before a drop), the controller relaxes in this order and counts
   each in its summary: (1) the deadline (``lambda`` back to zero), (2) the goal: it accelerates as
@@ -51,6 +56,10 @@ from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.physics import laws
 from offroad_mpc.physics.plant import Converter
+
+
+CREEP_SPEED_MPS = 0.02
+"""Below this measured speed a plan that moves on gets at least the breakaway current (when set)."""
 
 
 class EconomicMPC(Controller):
@@ -89,6 +98,7 @@ class EconomicMPC(Controller):
         self.speed_margin = float(speed_margin_mps)
         self.dv_mps = float(dv_mps)
         self.model_version = 0
+        self.breakaway_acceleration_mps2: float | None = None
         # plan a little below the limit: the quasi-static plan does not see the electrical lag
         self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps)
         self._constants = tr.robot_constants(params)
@@ -118,6 +128,7 @@ class EconomicMPC(Controller):
         self._run_up_value: ValueFunction | None = None
         self._map_edge = False
         self.map_limited_replans = 0
+        self.kept_plans = 0
         self.model_updates = 0
 
     def update_planning_model(self, params: RobotParams, speed_margin_mps: float | None = None) -> None:
@@ -277,7 +288,19 @@ class EconomicMPC(Controller):
         moved_on = not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance
         if key != self._road_key or preview.road_indexing == "time" or (moved_on and not self._map_edge):
             self._road_key = key
+            kept = (self._value, self._window_end, self._map_edge)
             self._replan(measurement, preview, terrain)
+            if (self._map_edge and kept[0] is not None and self._plan_from(measurement) is None
+                    and not self._cannot_cross(measurement)):
+                # a longer partial map that ends where the robot could no longer stop (on a drop) does
+                # not replace a plan that still works: it drives on the previous one until the map
+                # shows more
+                new = (self._value, self._window_end, self._map_edge)
+                self._value, self._window_end, self._map_edge = kept
+                if self._plan_from(measurement) is None:
+                    self._value, self._window_end, self._map_edge = new
+                else:
+                    self.kept_plans += 1
             if math.isfinite(preview.known_until_m) and self._cannot_cross(measurement):
                 self.phase = "hold"
                 self.decision = (f"cannot cross the road it has mapped up to x = {self._window_end:.2f} m "
@@ -320,7 +343,18 @@ class EconomicMPC(Controller):
             return self._voltage(upper, measurement, load, sign)  # too slow: the strongest acceleration allowed
         if kind == 1:
             return float(control)  # the converter's limit held
+        if self.breakaway_acceleration_mps2 is not None and v < CREEP_SPEED_MPS and sign > 0:
+            control = max(control, self._breakaway_current(slope, measurement))
         return self._voltage(control, measurement, load, sign)
+
+    def _breakaway_current(self, slope: float, measurement: Measurement) -> float:
+        """The current that accelerates the planning robot at ``breakaway_acceleration_mps2`` from
+        where it stands, on the mapped slope or level if that is downhill [A]."""
+        p = self.params
+        torque = (tr.load_torque(self._constants, max(slope, 0.0))
+                  + p.damping_Nm_s_per_rad * measurement.motor_speed_rad_s
+                  + p.effective_inertia_kg_m2 * p.motor_speed_rad_s(self.breakaway_acceleration_mps2))
+        return min(torque / p.torque_constant_Nm_per_A, p.current_limit_A)
 
     def _voltage(self, current: float, measurement: Measurement, load: float, sign: float = 1.0) -> float:
         """The armature voltage that gives ``current`` at the speed the model expects half a period
@@ -355,6 +389,7 @@ class EconomicMPC(Controller):
             "decision": self.decision,
             "cannot_cross": self.phase == "hold",
             "map_limited_replans": self.map_limited_replans,
+            "kept_plans": self.kept_plans,
             "model_updates": self.model_updates,
             "planned_speed_margin_mps": self.speed_margin,
             "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
