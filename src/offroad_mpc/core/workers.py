@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Sequence
 
 from threadpoolctl import threadpool_limits
@@ -68,3 +68,33 @@ def parallel_map(
             if progress:
                 progress(number, len(jobs))
     return results
+
+
+def completed(
+    function: Callable[[Any], Any],
+    jobs: Sequence[Any],
+    workers: int | None = None,
+) -> Iterator[Any]:
+    """``function(job)`` for every job, yielded as each finishes (inline for one worker; at most
+    two jobs per worker queued at a time, so that a caller storing results as they come loses at
+    most the jobs in flight when killed)."""
+    workers = workers or default_workers()
+    if workers <= 1:
+        with single_blas_thread():
+            for job in jobs:
+                yield function(job)
+        return
+    queue = iter(jobs)
+    with worker_pool(workers) as pool:
+        pending = set()
+        for job in queue:
+            pending.add(pool.submit(function, job))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield future.result()
+                job = next(queue, None)
+                if job is not None:
+                    pending.add(pool.submit(function, job))

@@ -7,8 +7,8 @@ the true state it makes the measurement a real drive has:
   to ``encoder_counts_per_wheel_rev``; position = counts x the NOMINAL radius (a wrong radius is an
   odometry scale error); speed = counts over the last ``speed_window_s`` over that window;
 * **current**: the true current plus Gaussian noise;
-* **pose**: dead reckoning of the side-view position from the encoder distance and the body
-  pitch (an inclinometer, taken as exact);
+* **pose**: the body pitch from an inclinometer (taken as exact: the slope under the drive axle)
+  and dead reckoning of the side-view position from the encoder distance and that pitch;
 * **road**: with ``sensor.preview = "sensed"``, terrain-aware controllers see only the map built
   from the range sensor's scans (:class:`offroad_mpc.sim.terrain_sensor.TerrainSensor`,
   :class:`offroad_mpc.control.terrain_map.TerrainMap`), published when it changed enough;
@@ -104,7 +104,7 @@ class SensedLoop(Controller):
         self.last_position = position
         return Measurement(time_s=true.time_s, position_m=position,
                            motor_speed_rad_s=self.nominal.motor_speed_rad_s(speed), armature_current_A=current,
-                           armature_voltage_V=true.armature_voltage_V, ground_speed_mps=speed)
+                           armature_voltage_V=true.armature_voltage_V, ground_speed_mps=speed, pitch_rad=pitch)
 
     def sensed_preview(self, true: Measurement, sensed: Measurement, terrain: Terrain) -> Preview:
         """The map's road (scanning when due)."""

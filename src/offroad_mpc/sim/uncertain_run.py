@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 from offroad_mpc.control.controllers.adaptive import EstimatingController
@@ -31,6 +32,10 @@ def uncertain_controller(scenario: Scenario, scheme: str, true_robot: RobotParam
     controller: Controller = build_controller(scheme, scenario)
     if hasattr(controller, "breakaway_acceleration_mps2"):
         controller.breakaway_acceleration_mps2 = BREAKAWAY_MPS2
+        # the shortest distance at which a face the sensor can see at all (no steeper than its
+        # lowest beam) appears: h / tan(lowest beam below the body axis)
+        lowest = -float(settings.sensor.beam_angles_rad[0])
+        controller.map_edge_stop_m = settings.sensor.mount_height_m / math.tan(lowest)
     if settings.estimation and hasattr(controller, "update_planning_model"):
         spread = settings.spread
         estimator = LoadEstimator(scenario.robot, spread.standard_deviation("mass"),

@@ -2,7 +2,9 @@
 
 Around any controller with ``update_planning_model(params, speed_margin_mps)`` (the economic MPC,
 MPC-V, MPC-I): every period the load estimator (:mod:`offroad_mpc.control.load_estimation`) takes
-the measurement and the mapped slope under the robot; when the planning robot has moved by more
+the measurement and the slope under the robot (the inclinometer's pitch where the measurement has
+one: a map's slope errors of a degree near an edge are most of the level-road load and would bias
+the estimate; else the mapped slope); when the planning robot has moved by more
 than ``update_tolerance`` (relative mass or rolling load) or the margin by a centimetre per second,
 the inner controller gets the new one. What it plans with is **pessimistic**:
 
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from typing import Any
 
 from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
@@ -40,7 +43,10 @@ STEADY_SLOPE_RAD = math.radians(0.5)
 """Largest change of the mapped slope within :data:`EDGE_CLEARANCE_M` for a sample to be used."""
 
 EDGE_CLEARANCE_M = 0.1
-"""Samples this close to a change of the mapped slope are not used [m]."""
+"""Without an inclinometer: samples this close to a change of the mapped slope are not used [m]."""
+
+PITCH_MEMORY = 10
+"""With an inclinometer: samples are used while the pitch has been steady over this many periods."""
 
 
 class EstimatingController(Controller):
@@ -101,16 +107,22 @@ class EstimatingController(Controller):
     def reset(self) -> None:
         self.estimator.reset()
         self.history = []
+        self._pitches: deque[float] = deque(maxlen=PITCH_MEMORY)
         self._applied = None
         self._apply(self.estimator.estimate(), 0.0, force=True)
         self.inner.reset()
 
     def step(self, measurement: Measurement, preview: Preview) -> float:
         x = measurement.position_m
-        terrain = preview.terrain
-        slope = float(terrain.slope_at(x))
-        steady = all(abs(float(terrain.slope_at(x + d)) - slope) <= STEADY_SLOPE_RAD for d in (-EDGE_CLEARANCE_M,
-                                                                                              EDGE_CLEARANCE_M))
+        if measurement.pitch_rad is not None:  # the inclinometer: steady while the pitch has not changed
+            slope = measurement.pitch_rad
+            self._pitches.append(slope)
+            steady = max(self._pitches) - min(self._pitches) <= STEADY_SLOPE_RAD
+        else:  # the map's slope, away from its edges
+            terrain = preview.terrain
+            slope = float(terrain.slope_at(x))
+            steady = all(abs(float(terrain.slope_at(x + d)) - slope) <= STEADY_SLOPE_RAD
+                         for d in (-EDGE_CLEARANCE_M, EDGE_CLEARANCE_M))
         self.estimator.update(measurement.motor_speed_rad_s, measurement.armature_current_A, slope, steady)
         estimate = self.estimator.estimate()
         self.history.append((measurement.time_s, x, estimate))

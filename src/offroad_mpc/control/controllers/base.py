@@ -27,6 +27,9 @@ class Measurement:
     armature_current_A: float
     armature_voltage_V: float
     ground_speed_mps: float
+    pitch_rad: float | None = None
+    """Body pitch from an inclinometer where the drive has one (the simulator's perfect
+    measurement has none; the uncertain world's does)."""
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,10 @@ gives that current at mid-period speed.
   onto the level road behind the start (the planner's :func:`plan_legs`, the same run-ups as the
   optimum's) and drives it first; if none helps it does not start, and says so.
 * **A road mapped while moving** (``Preview.known_until_m`` finite): the window ends where the map's
-  knowledge does, and there the plan must be able to stop (terminal speed 0: what lies beyond may
-  be a drop it cannot climb out of); it re-plans whenever a new map is published. When a re-plan
+  knowledge does, and there the plan must arrive slowly enough to stop within ``map_edge_stop_m``
+  (what lies beyond may be a drop it cannot climb out of; its terminal cost is the level road's,
+  capped at that speed; ``None``: it must arrive at rest). It re-plans whenever a new map is
+  published. When a re-plan
   finds no speed at all at its next node from which the road it sees can be driven (a climb it
   cannot make), it stops (``phase`` "hold") and says so in ``decision``.
 * **A planning model that changes while it drives** (:meth:`EconomicMPC.update_planning_model`:
@@ -31,7 +33,8 @@ gives that current at mid-period speed.
   creeping to a drop's edge is the energy-optimal approach, and there a plan with a slightly wrong
   model (a map slope 1 deg off is most of the rolling load) holds a current that does not move the
   robot. Below :data:`CREEP_SPEED_MPS` the held current is then at least the one that accelerates
-  the planning robot at that rate on the mapped slope (level if it falls).
+  the planning robot at that rate on the mapped slope (level if it falls), until it reaches
+  :data:`RELEASE_SPEED_MPS`.
 * **When the measured state is outside the feasible set** (slower than a climb ahead needs, or
   too fast to keep the speed limit before a drop), the controller relaxes in this order and counts
   each in its summary: (1) the deadline (``lambda`` back to zero), (2) the goal: it accelerates as
@@ -59,7 +62,10 @@ from offroad_mpc.physics.plant import Converter
 
 
 CREEP_SPEED_MPS = 0.02
-"""Below this measured speed a plan that moves on gets at least the breakaway current (when set)."""
+"""Below this measured speed a plan that moves on gets at least the breakaway current (when set) ..."""
+
+RELEASE_SPEED_MPS = 0.1
+"""... until the robot is this fast (a hysteresis: else it creeps on at the edge of moving)."""
 
 
 class EconomicMPC(Controller):
@@ -99,6 +105,8 @@ class EconomicMPC(Controller):
         self.dv_mps = float(dv_mps)
         self.model_version = 0
         self.breakaway_acceleration_mps2: float | None = None
+        self.map_edge_stop_m: float | None = None
+        self._edge_speed: tuple[int, float] | None = None
         # plan a little below the limit: the quasi-static plan does not see the electrical lag
         self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps)
         self._constants = tr.robot_constants(params)
@@ -127,6 +135,7 @@ class EconomicMPC(Controller):
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
         self._map_edge = False
+        self._breaking_away = False
         self.map_limited_replans = 0
         self.kept_plans = 0
         self.model_updates = 0
@@ -248,8 +257,22 @@ class EconomicMPC(Controller):
     def _values(self, road: Road, terrain: Terrain, end: float) -> ValueFunction:
         """The cost-to-go on the window: to rest at a map's edge, else onto the level road beyond."""
         if self._map_edge:
-            return self.planner.values(road, self.multiplier, terminal_speed_max_mps=0.0)
+            if self.map_edge_stop_m is None:
+                return self.planner.values(road, self.multiplier, terminal_speed_max_mps=0.0)
+            terminal = self._terminal(terrain, end)
+            return self.planner.values(road, self.multiplier, None if terminal is None else terminal,
+                                       terminal_speed_max_mps=self._stoppable_speed())
         return self.planner.values(road, self.multiplier, self._terminal(terrain, end))
+
+    def _stoppable_speed(self) -> float:
+        """The highest speed from which the planning robot can stop within ``map_edge_stop_m`` on
+        level road [m/s] (the planner's own feasible set; cached per planning model)."""
+        if self._edge_speed is None or self._edge_speed[0] != self.model_version:
+            level = Terrain.from_segments([(self.map_edge_stop_m, 0.0)], name="stop")
+            value = self.planner.values(Road.of(level, 0.0, self.map_edge_stop_m, self.planner.dx),
+                                        terminal_speed_max_mps=0.0)
+            self._edge_speed = (self.model_version, float(max(value.high_speed[0], 0.0)))
+        return self._edge_speed[1]
 
     def _cannot_cross(self, measurement: Measurement) -> bool:
         """No speed at the next node of the window from which its road can be driven."""
@@ -343,8 +366,10 @@ class EconomicMPC(Controller):
             return self._voltage(upper, measurement, load, sign)  # too slow: the strongest acceleration allowed
         if kind == 1:
             return float(control)  # the converter's limit held
-        if self.breakaway_acceleration_mps2 is not None and v < CREEP_SPEED_MPS and sign > 0:
-            control = max(control, self._breakaway_current(slope, measurement))
+        if self.breakaway_acceleration_mps2 is not None and sign > 0:
+            self._breaking_away = v < (RELEASE_SPEED_MPS if self._breaking_away else CREEP_SPEED_MPS)
+            if self._breaking_away:
+                control = max(control, self._breakaway_current(slope, measurement))
         return self._voltage(control, measurement, load, sign)
 
     def _breakaway_current(self, slope: float, measurement: Measurement) -> float:
