@@ -38,6 +38,7 @@ from offroad_mpc.report.outputs import (
     write_time_series,
 )
 from offroad_mpc.report.render import FigureWriter, render_run_figures
+from offroad_mpc.report.robustness_figures import crossing_rate_figure, energy_ratio_figure
 from offroad_mpc.report.study_report import write_report
 from offroad_mpc.robot.compare import compare
 from offroad_mpc.robot.identify import identify as run_identification
@@ -66,6 +67,11 @@ from offroad_mpc.studies.slope_grid import check, slope_grid
 from offroad_mpc.studies.slope_grid import markdown as slope_grid_markdown
 from offroad_mpc.studies.store import ResultStore
 from offroad_mpc.studies.sweep import AngleRange, StudySpec
+from offroad_mpc.studies.robustness import PRESETS, RobustnessSpec
+from offroad_mpc.studies.robustness import aggregate as robustness_aggregate
+from offroad_mpc.studies.robustness import campaign as robustness_campaign
+from offroad_mpc.studies.robustness import markdown as robustness_table
+from offroad_mpc.studies.robustness import outcomes as robustness_outcomes
 from offroad_mpc.studies.sweep import sweep as run_sweep
 
 app = typer.Typer(
@@ -454,6 +460,70 @@ def sweep(
     if not quiet:
         stdout.print(f"{counts['cases']} cases: {counts['already_stored']} already in {store}, {counts['computed']} computed, "
                      f"{counts['failed']} failed ({time.perf_counter() - started:.1f} s)")
+
+
+@app.command()
+def robustness(
+    preset: Annotated[str, typer.Option(help="levels: reference (the targets' case), ranges (sensor range), spreads "
+                                             "(parameter spread) or all")] = "reference",
+    draws: Annotated[int, typer.Option(min=1, max=100_000, help="seeded draws per level")] = 100,
+    seed: Annotated[int, typer.Option(min=0, help="campaign seed")] = 0,
+    schemes: Annotated[str, typer.Option(help="comma-separated schemes")] = "economic_mpc,pid_voltage_tuned,mpc_voltage",
+    terrains: Annotated[str, typer.Option(help="comma-separated: ditch, slope_grid, irregular")] = "ditch,slope_grid",
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (the nominal robot, simulation)")] = None,
+    store: Annotated[Path, typer.Option(help="SQLite results store (resumed if it exists)")] = Path("results/robustness.sqlite"),
+    output: Annotated[Path, typer.Option(help="directory for robustness.json, robustness.md and figures")] = Path("results"),
+    workers: Annotated[int, typer.Option(min=1, max=256)] = 2,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Monte Carlo campaign in the uncertain world: sensed terrain, drawn robots, noisy sensors."""
+    names = list(PRESETS) if preset == "all" else [preset]
+    if any(name not in PRESETS for name in names):
+        raise InputError(f"--preset = {preset!r} is invalid: choose from {', '.join(PRESETS)} or all")
+    levels = list({level.name: level for name in names for level in PRESETS[name]}.values())
+    known = set(SCHEMES)
+    scheme_list = [name.strip() for name in schemes.split(",") if name.strip()]
+    unknown = [name for name in scheme_list if name not in known]
+    if unknown or not scheme_list:
+        raise InputError(f"--schemes = {schemes!r} is invalid: choose from {', '.join(SCHEMES)}")
+    try:
+        spec = RobustnessSpec(draws=draws, seed=seed, schemes=scheme_list, levels=levels,
+                              terrains=[t.strip() for t in terrains.split(",") if t.strip()])
+    except ValidationError as error:
+        raise input_error_from_validation(error, RobustnessSpec, prefix="robustness") from None
+    scenario = _scenario(config, None, None, None)
+    started = time.perf_counter()
+    with Progress(TextColumn("robustness"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, disable=quiet) as progress:
+        task = progress.add_task("robustness", total=None, rate="")
+
+        def report(done: int, total: int) -> None:
+            rate = done / max(time.perf_counter() - started, 1e-9)
+            progress.update(task, completed=done, total=total, rate=f"{rate:.2f} runs/s")
+
+        counts = robustness_campaign(spec, scenario, store, workers=workers, progress=report)
+    elapsed = time.perf_counter() - started
+    with ResultStore(store) as results:
+        records = robustness_outcomes(spec, results.rows(), scenario)
+    summaries = robustness_aggregate(records)
+    output.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(output / "robustness.json", json.dumps(
+        {"spec": spec.model_dump(), "counts": counts, "elapsed_s": elapsed, "summaries": summaries,
+         "records": records}, indent=1, default=str))
+    atomic_write_text(output / "robustness.md", robustness_table(summaries))
+    first = levels[0].name
+    energy_ratio_figure(records, first, output / "robustness_energy_ratio.png")
+    ranges = [(level.name, level.sensor_range_m) for level in levels if level.name.startswith("range ")]
+    if ranges:
+        crossing_rate_figure(summaries, ranges, "sensor range [m]", output / "robustness_range.png")
+    spreads = [(level.name, level.spread_factor) for level in levels if level.name.startswith("spread ")]
+    if spreads:
+        crossing_rate_figure(summaries, spreads, "parameter spread (x the reference: mass, f +-20 %, others +-5 %)",
+                             output / "robustness_spread.png")
+    if not quiet:
+        stdout.print(robustness_table(summaries))
+        stdout.print(f"{counts['runs']} runs: {counts['already_stored']} already in {store}, {counts['computed']} "
+                     f"computed, {counts['failed']} failed ({elapsed:.1f} s); written to {output}")
 
 
 @app.command()
