@@ -26,7 +26,11 @@ gives that current at mid-period speed.
   capped at that speed; ``None``: it must arrive at rest). It re-plans whenever a new map is
   published. When a re-plan
   finds no speed at all at its next node from which the road it sees can be driven (a climb it
-  cannot make), it stops (``phase`` "hold") and says so in ``decision``.
+  cannot make), it stops (``phase`` "hold") and says so in ``decision``. A longer partial map
+  whose plan is infeasible from the measured state (it ends where the robot could no longer stop,
+  or needs more speed than it has) does not replace a plan that works; if the robot then comes to
+  rest at the end of what it knows with that map still not drivable from there, it stops for good
+  and says so (what lies beyond is unseen: a climb above the sensor's view, say).
 * **A planning model that changes while it drives** (:meth:`EconomicMPC.update_planning_model`:
   an online estimate of the robot, a margin below the speed limit): the next step re-plans with it.
 * **Breakaway** (``breakaway_acceleration_mps2``, off unless set; the uncertain world sets it):
@@ -135,6 +139,7 @@ class EconomicMPC(Controller):
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
         self._map_edge = False
+        self._rejected_end: float | None = None
         self._breaking_away = False
         self.map_limited_replans = 0
         self.kept_plans = 0
@@ -324,6 +329,16 @@ class EconomicMPC(Controller):
                     self._value, self._window_end, self._map_edge = new
                 else:
                     self.kept_plans += 1
+                    self._rejected_end = new[1]
+            elif self._plan_from(measurement) is not None:
+                self._rejected_end = None
+        if (self._map_edge and self._rejected_end is not None and abs(measurement.ground_speed_mps) < 5e-3
+                and x >= self._window_end - 1.5 * self.planner.dx):
+            # at rest where the known road ends, and the longer map cannot be driven from here
+            self.phase = "hold"
+            self.decision = (f"cannot cross the road it has mapped up to x = {self._rejected_end:.2f} m from rest at "
+                             f"x = {x:.2f} m (what lies beyond is unseen): stops")
+            return self._hold(measurement, terrain)
             if math.isfinite(preview.known_until_m) and self._cannot_cross(measurement):
                 self.phase = "hold"
                 self.decision = (f"cannot cross the road it has mapped up to x = {self._window_end:.2f} m "
