@@ -175,7 +175,7 @@ class TerrainMap:
 
     def publish(self, contact_x_m: float, position_m: float, finish_m: float) -> MappedRoad | None:
         """A new road for the controllers if the map changed enough since the last one (the known end
-        moved ``publish_distance_m`` on, or an elevation ahead moved ``publish_change_m``), else None."""
+        moved ``publish_distance_m`` on, or an elevation ahead or the finish moved ``publish_change_m``), else None."""
         candidate = self.road(contact_x_m, position_m, finish_m)
         if candidate is None:
             return None
@@ -190,7 +190,8 @@ class TerrainMap:
                 before = np.asarray(old.terrain.elevation_at(probe)) - old.terrain.elevation_at(position_m)
                 changed = bool(np.max(np.abs(new - before)) > self.settings.publish_change_m)
             finished = candidate.known_until_m >= finish_m - 1e-9 and old.known_until_m < finish_m - 1e-9
-            if not (grew or changed or finished):
+            moved = abs(candidate.terrain.finish_m - old.terrain.finish_m) > self.settings.publish_change_m
+            if not (grew or changed or finished or moved):
                 return None
         self.published = candidate
         return candidate

@@ -75,7 +75,7 @@ class TerrainMapSettings(_Settings):
     simplify_sigmas: float = Field(
         3.0, ge=0, le=100, description="profile simplified to within this many standard deviations of the fused cells")
     publish_distance_m: float = Field(
-        0.25, gt=0, le=100, description="a new map is given to the controllers when the known road grew this much")
+        0.5, gt=0, le=100, description="a new map is given to the controllers when the known road grew this much")
     publish_change_m: float = Field(
         0.02, gt=0, le=10, description="... or when a mapped elevation ahead moved by more than this")
 

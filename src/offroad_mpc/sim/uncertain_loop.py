@@ -13,6 +13,10 @@ the true state it makes the measurement a real drive has:
   from the range sensor's scans (:class:`offroad_mpc.sim.terrain_sensor.TerrainSensor`,
   :class:`offroad_mpc.control.terrain_map.TerrainMap`), published when it changed enough;
   ``"perfect"`` gives them the true road;
+* **finish**: the finish line is a place in the world (a marker), not a distance: once it is
+  within the sensor's range its believed position is the believed own position plus its measured
+  range (range noise added); before, the nominal distance. With a wrong wheel radius the odometry
+  alone would call the crossing done short of the line (by 5 % of 4.3 m at the spread's edge);
 
 and it delays the controller's command by ``command_delay_periods`` scenario control periods (for a
 controller of another period, the same time rounded to its periods). The plant and its integration
@@ -27,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
+from offroad_mpc.control.controllers.base import Controller, ControllerWrapper, Measurement, Preview
 from offroad_mpc.control.terrain_map import TerrainMap
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.terrain import Terrain
@@ -35,7 +39,7 @@ from offroad_mpc.core.uncertainty import UncertaintySettings
 from offroad_mpc.sim.terrain_sensor import TerrainSensor
 
 
-class SensedLoop(Controller):
+class SensedLoop(ControllerWrapper):
     """``inner`` driving the ``true`` robot while believing it is ``nominal`` (see the module docstring).
 
     Parameters
@@ -54,11 +58,7 @@ class SensedLoop(Controller):
 
     def __init__(self, inner: Controller, true_robot: RobotParams, nominal_robot: RobotParams,
                  settings: UncertaintySettings, control_period_s: float, seed: int = 0) -> None:
-        self.inner = inner
-        self.name = inner.name
-        self.manipulated_variable = inner.manipulated_variable
-        self.period_s = inner.period_s
-        self.uses_preview = inner.uses_preview
+        super().__init__(inner)
         self.true_robot = true_robot
         self.nominal = nominal_robot
         self.settings = settings
@@ -82,6 +82,7 @@ class SensedLoop(Controller):
         self.believed_x = 0.0
         self.believed_z = 0.0
         self.last_position = 0.0
+        self.finish_m: float | None = None
         self.steps = 0
         self.scans = 0
         self.publications = 0
@@ -118,12 +119,17 @@ class SensedLoop(Controller):
             self.map.add_scan(self.believed_x, self.believed_z, pitch, scan.beam_angles_rad, scan.ranges_m)
             self.map.add_contact(self.believed_x, self.believed_z)
             self.scans += 1
-            road = self.map.publish(self.believed_x, sensed.position_m, terrain.finish_m)
+            ahead = terrain.finish_m - true.position_m
+            if self.finish_m is None:
+                self.finish_m = terrain.finish_m
+            if 0.0 <= ahead <= self.settings.sensor.range_m:
+                self.finish_m = sensed.position_m + ahead + self.sensor.rng.normal(0.0, self.settings.sensor.range_noise_m)
+            road = self.map.publish(self.believed_x, sensed.position_m, max(self.finish_m, sensed.position_m + 1e-3))
             if road is not None:
                 self.preview = Preview(road.terrain, known_until_m=road.known_until_m)
                 self.publications += 1
         if self.preview is None:  # nothing known yet: a road known only where the robot stands
-            self.preview = Preview(Terrain.from_segments([(terrain.finish_m, 0.0)], name="unknown"),
+            self.preview = Preview(Terrain.from_segments([(self.finish_m or terrain.finish_m, 0.0)], name="unknown"),
                                    known_until_m=sensed.position_m)
         return self.preview
 
@@ -140,7 +146,7 @@ class SensedLoop(Controller):
         return self.commands.popleft()
 
     def describe(self) -> dict[str, Any]:
-        out = dict(self.inner.describe())
+        out = super().describe()
         out["uncertainty"] = {
             "preview": self.settings.sensor.preview if self.uses_preview else "not used",
             "scans": self.scans,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 from offroad_mpc.control.controllers.adaptive import EstimatingController
@@ -31,11 +32,12 @@ def uncertain_controller(scenario: Scenario, scheme: str, true_robot: RobotParam
     controller: Controller = build_controller(scheme, scenario)
     if hasattr(controller, "breakaway_acceleration_mps2"):
         controller.breakaway_acceleration_mps2 = BREAKAWAY_MPS2
-        # at a map's edge: arrive at rest (map_edge_stop_m None). Measured on the default ditch with
-        # mass +20 %: 1.5x the true optimum at rest, 1.8x when arriving at the speed that stops
-        # within the sensor's reveal distance (the level road assumed beyond the edge invites the
-        # kinetic energy the drop then makes useless)
-        controller.map_edge_stop_m = None
+        # at a map's edge: slow enough to stop within the shortest distance at which a face the
+        # sensor can see at all (no steeper than its lowest beam) appears, h / tan(lowest beam).
+        # Arriving at rest there instead made climbs whose crest hides what lies beyond too slow
+        # for the window (4 of 38 eligible draws of the reference campaign not crossed)
+        lowest = -float(settings.sensor.beam_angles_rad[0])
+        controller.map_edge_stop_m = settings.sensor.mount_height_m / math.tan(lowest)
     if settings.estimation and hasattr(controller, "update_planning_model"):
         spread = settings.spread
         estimator = LoadEstimator(scenario.robot, spread.standard_deviation("mass"),

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -21,10 +20,9 @@ from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.io import load_toml_model
 from offroad_mpc.core.scenario import Scenario, TerrainSpec
 from offroad_mpc.core.workers import (
+    completed,
     default_workers,
     limit_blas_threads,
-    single_blas_thread,
-    worker_pool,
 )
 from offroad_mpc.sim.runner import run_optimum, run_scheme
 from offroad_mpc.studies.horizon import settings_for_horizon
@@ -131,25 +129,7 @@ def run_case(arguments: tuple[str, dict[str, Any], dict[str, Any]]) -> tuple[str
 
 
 def _local(jobs, workers: int) -> Iterator[tuple]:
-    if workers <= 1:
-        with single_blas_thread():
-            for job in jobs:
-                yield run_case(job)
-        return
-    pending = set()
-    queue = iter(jobs)
-    with worker_pool(workers) as pool:
-        for job in queue:
-            pending.add(pool.submit(run_case, job))
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield future.result()
-                job = next(queue, None)
-                if job is not None:
-                    pending.add(pool.submit(run_case, job))
+    yield from completed(run_case, jobs, workers)
 
 
 def _dask_case(job: dict) -> tuple:

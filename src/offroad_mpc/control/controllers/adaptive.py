@@ -33,7 +33,7 @@ import math
 from collections import deque
 from typing import Any
 
-from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
+from offroad_mpc.control.controllers.base import Controller, ControllerWrapper, Measurement, Preview
 from offroad_mpc.control.load_estimation import LoadEstimate, LoadEstimator
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.params import RobotParams
@@ -49,21 +49,18 @@ PITCH_MEMORY = 10
 """With an inclinometer: samples are used while the pitch has been steady over this many periods."""
 
 
-class EstimatingController(Controller):
+class EstimatingController(ControllerWrapper):
     """``inner`` planning with the online load estimate (see the module docstring)."""
 
     def __init__(self, inner: Controller, nominal: RobotParams, estimator: LoadEstimator, speed_limit_mps: float,
                  base_margin_mps: float, reaction_time_s: float, pessimism_sigmas: float = 2.0,
-                 update_tolerance: float = 0.02, min_update_interval_s: float = 0.25,
+                 update_tolerance: float = 0.05, min_update_interval_s: float = 1.0,
                  min_relative_std: float = 0.03) -> None:
         if not hasattr(inner, "update_planning_model"):
             raise InputError(f"estimation: {inner.name} does not plan with a model (it has no update_planning_model)")
         if not (math.isfinite(pessimism_sigmas) and 0 <= pessimism_sigmas <= 10):
             raise InputError(f"estimation.pessimism_sigmas = {pessimism_sigmas!r} is invalid (allowed range [0, 10])")
-        self.inner = inner
-        self.name = inner.name
-        self.manipulated_variable = inner.manipulated_variable
-        self.period_s = inner.period_s
+        super().__init__(inner)
         self.uses_preview = True
         self.nominal = nominal
         self.estimator = estimator
@@ -130,7 +127,7 @@ class EstimatingController(Controller):
         return self.inner.step(measurement, preview)
 
     def describe(self) -> dict[str, Any]:
-        out = dict(self.inner.describe())
+        out = super().describe()
         final = self.estimator.estimate()
         robot, margin = self.planning(final)
         out["estimation"] = {

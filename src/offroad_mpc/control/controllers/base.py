@@ -107,3 +107,18 @@ class Controller(ABC):
     def describe(self) -> dict[str, object]:
         """Settings for the results file."""
         return {"period_s": self.period_s}
+
+
+class ControllerWrapper(Controller):
+    """A controller around another one (what the wrapper adds is its own): it takes the inner
+    controller's name, converter, period and use of the preview; ``describe`` starts from the inner's."""
+
+    def __init__(self, inner: Controller) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.manipulated_variable = inner.manipulated_variable
+        self.period_s = inner.period_s
+        self.uses_preview = inner.uses_preview
+
+    def describe(self) -> dict[str, object]:
+        return dict(self.inner.describe())

@@ -22,15 +22,16 @@ gives that current at mid-period speed.
   optimum's) and drives it first; if none helps it does not start, and says so.
 * **A road mapped while moving** (``Preview.known_until_m`` finite): the window ends where the map's
   knowledge does, and there the plan must arrive slowly enough to stop within ``map_edge_stop_m``
-  (what lies beyond may be a drop it cannot climb out of; its terminal cost is the level road's,
-  capped at that speed; ``None``: it must arrive at rest). It re-plans whenever a new map is
-  published. When a re-plan
+  (what lies beyond may be a drop it cannot climb out of): a free end speed up to that one, nothing
+  credited for speed carried into the unknown (``None``: it must arrive at rest). It re-plans
+  whenever a new map is published. When a re-plan
   finds no speed at all at its next node from which the road it sees can be driven (a climb it
   cannot make), it stops (``phase`` "hold") and says so in ``decision``. A longer partial map
   whose plan is infeasible from the measured state (it ends where the robot could no longer stop,
-  or needs more speed than it has) does not replace a plan that works; if the robot then comes to
-  rest at the end of what it knows with that map still not drivable from there, it stops for good
-  and says so (what lies beyond is unseen: a climb above the sensor's view, say).
+  or needs more speed than it has) does not replace a plan that works: the robot plans to stop
+  where the previous map ended, and if it comes to rest there with the longer map still not
+  drivable from there, it stays and says so (what lies beyond is unseen: a climb above the
+  sensor's view, say).
 * **A planning model that changes while it drives** (:meth:`EconomicMPC.update_planning_model`:
   an online estimate of the robot, a margin below the speed limit): the next step re-plans with it.
 * **Breakaway** (``breakaway_acceleration_mps2``, off unless set; the uncertain world sets it):
@@ -264,9 +265,8 @@ class EconomicMPC(Controller):
         if self._map_edge:
             if self.map_edge_stop_m is None:
                 return self.planner.values(road, self.multiplier, terminal_speed_max_mps=0.0)
-            terminal = self._terminal(terrain, end)
-            return self.planner.values(road, self.multiplier, None if terminal is None else terminal,
-                                       terminal_speed_max_mps=self._stoppable_speed())
+            # free end speed up to the stoppable one: nothing is credited for speed carried into the unknown
+            return self.planner.values(road, self.multiplier, terminal_speed_max_mps=self._stoppable_speed())
         return self.planner.values(road, self.multiplier, self._terminal(terrain, end))
 
     def _stoppable_speed(self) -> float:
@@ -325,6 +325,8 @@ class EconomicMPC(Controller):
                 # shows more
                 new = (self._value, self._window_end, self._map_edge)
                 self._value, self._window_end, self._map_edge = kept
+                # ... and the robot plans to stop where the previous map ended
+                self._value = self.planner.values(self._value.road, self.multiplier, terminal_speed_max_mps=0.0)
                 if self._plan_from(measurement) is None:
                     self._value, self._window_end, self._map_edge = new
                 else:
