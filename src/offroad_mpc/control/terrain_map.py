@@ -30,6 +30,10 @@ from offroad_mpc.core.uncertainty import TerrainMapSettings, TerrainSensorSettin
 BEHIND_M = 0.5
 """Stretch behind the robot kept in the published road [m] (re-plans start on the grid node behind it)."""
 
+CHANGE_HORIZON_M = 1.5
+"""A change of the mapped elevations counts for re-publishing up to this far ahead of the robot [m]
+(farther ones are re-measured from closer before they matter)."""
+
 
 @dataclass(frozen=True)
 class MappedRoad:
@@ -76,6 +80,7 @@ class TerrainMap:
         self.returns = np.zeros(count, dtype=int)
         self.bias_std = math.radians(sensor.mounting_bias_std_deg)
         self.published: MappedRoad | None = None
+        self.published_at = -math.inf
 
     # ------------------------------------------------------------------ fusion
     def cell_of(self, x_m: np.ndarray) -> np.ndarray:
@@ -175,23 +180,27 @@ class TerrainMap:
 
     def publish(self, contact_x_m: float, position_m: float, finish_m: float) -> MappedRoad | None:
         """A new road for the controllers if the map changed enough since the last one (the known end
-        moved ``publish_distance_m`` on, or an elevation ahead or the finish moved ``publish_change_m``), else None."""
+        moved ``publish_distance_m`` on, or the finish moved ``publish_change_m``, or an elevation up to
+        :data:`CHANGE_HORIZON_M` ahead moved ``publish_change_m`` and the robot has driven half of
+        ``publish_distance_m`` since the last one: re-anchoring a noisy profile at the robot moves a
+        steep face's elevations by centimetres every scan), else None."""
         candidate = self.road(contact_x_m, position_m, finish_m)
         if candidate is None:
             return None
         old = self.published
         if old is not None:
             grew = candidate.known_until_m - old.known_until_m >= self.settings.publish_distance_m
-            overlap_end = min(candidate.known_until_m, old.known_until_m)
+            overlap_end = min(candidate.known_until_m, old.known_until_m, position_m + CHANGE_HORIZON_M)
             changed = False
-            if overlap_end > position_m:
+            if overlap_end > position_m and position_m - self.published_at >= 0.5 * self.settings.publish_distance_m:
                 probe = np.linspace(position_m, overlap_end, max(2, int((overlap_end - position_m) / 0.05) + 1))
                 new = np.asarray(candidate.terrain.elevation_at(probe)) - candidate.terrain.elevation_at(position_m)
                 before = np.asarray(old.terrain.elevation_at(probe)) - old.terrain.elevation_at(position_m)
                 changed = bool(np.max(np.abs(new - before)) > self.settings.publish_change_m)
-            finished = candidate.known_until_m >= finish_m - 1e-9 and old.known_until_m < finish_m - 1e-9
+            finished = (candidate.known_until_m >= finish_m - 1e-9
+                        and old.known_until_m < old.terrain.finish_m - 1e-9)
             moved = abs(candidate.terrain.finish_m - old.terrain.finish_m) > self.settings.publish_change_m
             if not (grew or changed or finished or moved):
                 return None
-        self.published = candidate
+        self.published, self.published_at = candidate, position_m
         return candidate

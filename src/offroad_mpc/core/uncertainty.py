@@ -77,7 +77,7 @@ class TerrainMapSettings(_Settings):
     publish_distance_m: float = Field(
         0.5, gt=0, le=100, description="a new map is given to the controllers when the known road grew this much")
     publish_change_m: float = Field(
-        0.02, gt=0, le=10, description="... or when a mapped elevation ahead moved by more than this")
+        0.03, gt=0, le=10, description="... or when a mapped elevation ahead moved by more than this")
 
 
 class MeasurementSettings(_Settings):

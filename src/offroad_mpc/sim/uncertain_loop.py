@@ -15,7 +15,8 @@ the true state it makes the measurement a real drive has:
   ``"perfect"`` gives them the true road;
 * **finish**: the finish line is a place in the world (a marker), not a distance: once it is
   within the sensor's range its believed position is the believed own position plus its measured
-  range (range noise added); before, the nominal distance. With a wrong wheel radius the odometry
+  range (range noise added), averaged over the sightings since the robot last moved
+  :data:`FINISH_REFRESH_M` (the odometry drifts); before, the nominal distance. With a wrong wheel radius the odometry
   alone would call the crossing done short of the line (by 5 % of 4.3 m at the spread's edge);
 
 and it delays the controller's command by ``command_delay_periods`` scenario control periods (for a
@@ -37,6 +38,10 @@ from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.core.uncertainty import UncertaintySettings
 from offroad_mpc.sim.terrain_sensor import TerrainSensor
+
+
+FINISH_REFRESH_M = 0.5
+"""The finish marker's sightings are averaged over this much travel [m]."""
 
 
 class SensedLoop(ControllerWrapper):
@@ -83,6 +88,8 @@ class SensedLoop(ControllerWrapper):
         self.believed_z = 0.0
         self.last_position = 0.0
         self.finish_m: float | None = None
+        self.sightings: list[float] = []
+        self.sightings_from = 0.0
         self.steps = 0
         self.scans = 0
         self.publications = 0
@@ -123,7 +130,11 @@ class SensedLoop(ControllerWrapper):
             if self.finish_m is None:
                 self.finish_m = terrain.finish_m
             if 0.0 <= ahead <= self.settings.sensor.range_m:
-                self.finish_m = sensed.position_m + ahead + self.sensor.rng.normal(0.0, self.settings.sensor.range_noise_m)
+                sighting = sensed.position_m + ahead + self.sensor.rng.normal(0.0, self.settings.sensor.range_noise_m)
+                if not self.sightings or sensed.position_m - self.sightings_from > FINISH_REFRESH_M:
+                    self.sightings, self.sightings_from = [], sensed.position_m
+                self.sightings.append(sighting)
+                self.finish_m = float(np.mean(self.sightings))
             road = self.map.publish(self.believed_x, sensed.position_m, max(self.finish_m, sensed.position_m + 1e-3))
             if road is not None:
                 self.preview = Preview(road.terrain, known_until_m=road.known_until_m)
