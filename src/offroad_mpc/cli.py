@@ -37,6 +37,7 @@ from offroad_mpc.report.outputs import (
     write_summary,
     write_time_series,
 )
+from offroad_mpc.report.distributions import Parameter, write_campaign_html
 from offroad_mpc.report.render import FigureWriter, render_run_figures, route_map_of
 from offroad_mpc.report.robustness_figures import crossing_rate_figure, energy_ratio_figure
 from offroad_mpc.report.run_report import write_run_report
@@ -526,6 +527,13 @@ def robustness(
     if spreads:
         crossing_rate_figure(summaries, spreads, "parameter spread (x the reference: mass, f +-20 %, others +-5 %)",
                              output / "robustness_spread.png")
+    finished = [r for r in records if "crossed" in r and r["eligible"]]
+    if finished:
+        write_campaign_html(output / "robustness.html", finished, group=("scheme", "level"), intro=(
+            "The eligible draws (the true robot's optimum crosses with its converter limits 10 % lower); the energy "
+            "ratio is the energy drawn to cross over that robot's optimum."), parameters=[
+            Parameter("sensor_range_m", "sensor range", "m"),
+            Parameter("spread_factor", "parameter spread", "x the reference")])
     if not quiet:
         stdout.print(robustness_table(summaries))
         stdout.print(f"{counts['runs']} runs: {counts['already_stored']} already in {store}, {counts['computed']} "

@@ -11,7 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from offroad_mpc.report.figures import SCHEME_COLOURS  # noqa: E402
+from offroad_mpc.report.palette import look  # noqa: E402
 
 
 def energy_ratio_figure(records: Sequence[dict[str, Any]], level: str, path: Path) -> Path:
@@ -26,7 +26,7 @@ def energy_ratio_figure(records: Sequence[dict[str, Any]], level: str, path: Pat
         boxes = axis.boxplot([d for _, d in kept], tick_labels=[f"{s}\n(n = {len(d)})" for s, d in kept], whis=(5, 95),
                              patch_artist=True)
         for patch, (scheme, _) in zip(boxes["boxes"], kept):
-            patch.set_facecolor(SCHEME_COLOURS.get(scheme, "#cccccc"))
+            patch.set_facecolor(look(scheme).colour)
             patch.set_alpha(0.6)
         axis.set_yscale("log")
     for value, style in ((1.15, "--"), (1.3, ":")):
@@ -49,8 +49,9 @@ def crossing_rate_figure(summaries: Sequence[dict[str, Any]], levels: Sequence[t
         points = sorted((x_of[s["level"]], s["crossing_rate_eligible"]) for s in summaries
                         if s["scheme"] == scheme and s["level"] in x_of and s["crossing_rate_eligible"] is not None)
         if points:
-            axis.plot([p[0] for p in points], [p[1] for p in points], "o-", label=scheme,
-                      color=SCHEME_COLOURS.get(scheme))
+            style = look(scheme)
+            axis.plot([p[0] for p in points], [p[1] for p in points], marker="o", label=scheme, color=style.colour,
+                      linestyle=style.matplotlib_dash)
     axis.axhline(0.99, color="k", linestyle="--", linewidth=0.8)
     axis.set_ylim(-0.02, 1.02)
     axis.set_xlabel(xlabel)

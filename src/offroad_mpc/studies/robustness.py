@@ -226,7 +226,9 @@ def outcomes(spec: RobustnessSpec, rows: list[dict[str, Any]], scenario: Scenari
             references[scheme] = (by_key.get(ref_key) or {}).get("summary")
         optimum, margin = references[OPTIMUM], references[OPTIMUM_MARGIN]
         record: dict[str, Any] = {"level": case["level"], "scheme": case["scheme"], "draw": case["draw"],
-                                  "terrain": case["terrain"], "error": row["error"]}
+                                  "terrain": case["terrain"], "error": row["error"],
+                                  "sensor_range_m": payload["level"]["sensor_range_m"],
+                                  "spread_factor": payload["level"]["spread_factor"]}
         record["optimum_crosses"] = bool(optimum and optimum["crossed"])
         record["eligible"] = bool(margin and margin["crossed"])
         if summary is None:
