@@ -16,7 +16,8 @@ the true state it makes the measurement a real drive has:
 * **finish**: the finish line is a place in the world (a marker), not a distance: once it is
   within the sensor's range its believed position is the believed own position plus its measured
   range (range noise added), averaged over the sightings since the robot last moved
-  :data:`FINISH_REFRESH_M` (the odometry drifts); before, the nominal distance. With a wrong wheel radius the odometry
+  :data:`FINISH_REFRESH_M` (the odometry drifts), plus :data:`FINISH_OVERRUN_M`; before, the nominal
+  distance. With a wrong wheel radius the odometry
   alone would call the crossing done short of the line (by 5 % of 4.3 m at the spread's edge);
 
 and it delays the controller's command by ``command_delay_periods`` scenario control periods (for a
@@ -42,6 +43,10 @@ from offroad_mpc.sim.terrain_sensor import TerrainSensor
 
 FINISH_REFRESH_M = 0.5
 """The finish marker's sightings are averaged over this much travel [m]."""
+
+FINISH_OVERRUN_M = 0.05
+"""The robot aims this far past the line it ranged (the sighting's odometry and noise are a few
+centimetres: a robot aiming at the line itself stopped 2 cm short of it in the reference campaign) [m]."""
 
 
 class SensedLoop(ControllerWrapper):
@@ -134,7 +139,7 @@ class SensedLoop(ControllerWrapper):
                 if not self.sightings or sensed.position_m - self.sightings_from > FINISH_REFRESH_M:
                     self.sightings, self.sightings_from = [], sensed.position_m
                 self.sightings.append(sighting)
-                self.finish_m = float(np.mean(self.sightings))
+                self.finish_m = float(np.mean(self.sightings)) + FINISH_OVERRUN_M
             road = self.map.publish(self.believed_x, sensed.position_m, max(self.finish_m, sensed.position_m + 1e-3))
             if road is not None:
                 self.preview = Preview(road.terrain, known_until_m=road.known_until_m)
