@@ -140,7 +140,9 @@ class SensedLoop(ControllerWrapper):
                     self.sightings, self.sightings_from = [], sensed.position_m
                 self.sightings.append(sighting)
                 self.finish_m = float(np.mean(self.sightings)) + FINISH_OVERRUN_M
-            road = self.map.publish(self.believed_x, sensed.position_m, max(self.finish_m, sensed.position_m + 1e-3))
+            # past the finish there is nothing left to plan: the last map stays
+            road = None if sensed.position_m >= self.finish_m else self.map.publish(
+                self.believed_x, sensed.position_m, self.finish_m)
             if road is not None:
                 self.preview = Preview(road.terrain, known_until_m=road.known_until_m)
                 self.publications += 1

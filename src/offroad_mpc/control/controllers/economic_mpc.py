@@ -223,7 +223,9 @@ class EconomicMPC(Controller):
         self._value = self._values(road, terrain, end)
         self._window_end = end
         self.replans += 1
-        if check_deadline and self._late(measurement, terrain):
+        # with a map's edge in the window the arrival is a guess (rated speed beyond): the deadline
+        # is searched once the finish is in view (a search is some fifteen dynamic programs)
+        if check_deadline and not self._map_edge and self._late(measurement, terrain):
             self._search_deadline(measurement, terrain, road, end)
         self.replan_times.append(time.perf_counter() - started)
 
