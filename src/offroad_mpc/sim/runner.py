@@ -9,6 +9,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from offroad_mpc.control.controllers.base import Controller
 from offroad_mpc.control.controllers.schemes import SCHEMES, build_controller
 from offroad_mpc.control.planning.spatial_dp import OptimalCrossing
 from offroad_mpc.core.scenario import Scenario
@@ -23,12 +24,14 @@ from offroad_mpc.sim.summary import RunSummary, summarize
 
 @dataclass
 class RunResult:
-    """One scheme's run: the full trajectory, its signals and its summary."""
+    """One scheme's run: the full trajectory, its signals and its summary (and, where the caller
+    built it, the controller as it ended the run: an estimator's history, say)."""
 
     scheme: str
     trajectory: Trajectory
     signals: dict[str, np.ndarray]
     summary: RunSummary
+    controller: Controller | None = None
 
 
 def run_scheme(

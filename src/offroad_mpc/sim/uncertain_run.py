@@ -59,6 +59,4 @@ def run_uncertain(scenario: Scenario, scheme: str, true_robot: RobotParams, sett
     plant = build_plant(scenario.with_changes(robot=true_robot), road)
     trajectory = simulate(plant, loop, scenario.simulation.duration_s, progress)
     sig = signals(trajectory)
-    result = RunResult(scheme, trajectory, sig, summarize(trajectory, scenario.simulation, sig))
-    result.controller = loop
-    return result
+    return RunResult(scheme, trajectory, sig, summarize(trajectory, scenario.simulation, sig), controller=loop)
