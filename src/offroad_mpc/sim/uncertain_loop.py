@@ -12,7 +12,9 @@ the true state it makes the measurement a real drive has:
 * **road**: with ``sensor.preview = "sensed"``, terrain-aware controllers see only the map built
   from the range sensor's scans (:class:`offroad_mpc.sim.terrain_sensor.TerrainSensor`,
   :class:`offroad_mpc.control.terrain_map.TerrainMap`), published when it changed enough;
-  ``"perfect"`` gives them the true road;
+  ``"perfect"`` gives them the true road, in the robot's odometry frame (a perfect map registered
+  by the odometry: with a wrong wheel radius the true road itself would put every edge, and the
+  finish, where the robot's odometry does not);
 * **finish**: the finish line is a place in the world (a marker), not a distance: once it is
   within the sensor's range its believed position is the believed own position plus its measured
   range (range noise added), averaged over the sightings since the robot last moved
@@ -151,11 +153,23 @@ class SensedLoop(ControllerWrapper):
                                    known_until_m=sensed.position_m)
         return self.preview
 
+    def perfect_preview(self, preview: Preview) -> Preview:
+        """The true road in the robot's odometry frame (lengths times nominal over true wheel radius):
+        a perfect map, registered where the robot's own odometry puts it."""
+        if self.preview is None:
+            scale = self.nominal.wheel_radius_m / self.true_robot.wheel_radius_m
+            terrain = preview.terrain
+            self.preview = Preview(Terrain(terrain.name, terrain.edges_m * scale, terrain.slopes_rad),
+                                   preview.road_indexing, preview.nominal_speed_mps)
+        return self.preview
+
     def step(self, measurement: Measurement, preview: Preview) -> float:
         sensed = self.measure(measurement, preview.terrain)
         seen = preview
         if self.uses_preview and self.settings.sensor.preview == "sensed":
             seen = self.sensed_preview(measurement, sensed, preview.terrain)
+        elif self.uses_preview:
+            seen = self.perfect_preview(preview)
         self.steps += 1
         command = self.inner.step(sensed, seen)
         if not self.delay:
