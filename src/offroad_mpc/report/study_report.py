@@ -11,12 +11,13 @@ import numpy as np
 from offroad_mpc.core.io import atomic_write_text
 from offroad_mpc.report.figures import plt, surface_figure
 from offroad_mpc.report.palette import look
-from offroad_mpc.studies.fit import fits_from_rows
+from offroad_mpc.studies.fit import case_label, fits_from_rows
 
 
 def label_of(row: dict[str, Any]) -> str:
-    """A stored run's group: the scheme, with its horizon where it has one (``mpc_voltage 8 s``)."""
-    return row["scheme"] if row["horizon_s"] is None else f"{row['scheme']} {row['horizon_s']:g} s"
+    """A stored run's group (:func:`offroad_mpc.studies.fit.case_label`): the scheme, its horizon
+    where it has one and its robot variation where the study varies the robot."""
+    return case_label(row)
 
 
 def failure_map(rows: list[dict[str, Any]], label: str) -> str:
@@ -24,7 +25,8 @@ def failure_map(rows: list[dict[str, Any]], label: str) -> str:
     members = [r for r in rows if label_of(r) == label]
     downs = sorted({r["downhill_deg"] for r in members})
     ups = sorted({r["uphill_deg"] for r in members})
-    cell = {(r["downhill_deg"], r["uphill_deg"]): ("E" if r["error"] else "." if r["summary"]["crossed"] else "X") for r in members}
+    cell = {(r["downhill_deg"], r["uphill_deg"]): ("E" if r["error"] or not r["summary"] else "." if r["summary"]["crossed"] else "X")
+            for r in members}
     lines = ["down \\ up " + " ".join(f"{u:>5g}" for u in ups)]
     for d in downs:
         lines.append(f"{d:>9g} " + " ".join(f"{cell.get((d, u), ' '):>5}" for u in ups))
@@ -89,11 +91,17 @@ def horizon_curve(rows: list[dict[str, Any]], metric: str, path: Path) -> Path |
     return path
 
 
-def write_report(rows: list[dict[str, Any]], output: Path, metric: str = "energy_J") -> Path:
+def write_report(rows: list[dict[str, Any]], output: Path, metric: str = "energy_J",
+                 study: dict[str, Any] | None = None) -> Path:
+    """Write ``study_report.md`` and its figures into ``output``; ``study``: the store's study record."""
     output.mkdir(parents=True, exist_ok=True)
     fits, failures = fits_from_rows(rows, metric)
     labels = sorted({label_of(r) for r in rows})
     lines = ["# Study report", "", f"{len(rows)} stored runs; metric `{metric}`.", ""]
+    if study is not None:
+        lines += [f"One study (fingerprint `{str(study.get('fingerprint', ''))[:12]}`): every run shares its robot, "
+                  "simulation, planning and scheme settings; only the ditch angles, schemes, horizons and the robot "
+                  "variations named in each group differ.", ""]
     curve = horizon_curve(rows, metric, output / "study_horizon.png")
     if curve:
         lines += ["![energy against horizon](study_horizon.png)", ""]

@@ -39,11 +39,11 @@ from offroad_mpc.core.uncertainty import (
     UncertaintySettings,
     draw_robot,
 )
-from offroad_mpc.core.workers import completed, default_workers
+from offroad_mpc.core.workers import WorkerLost, default_workers, resilient_map
 from offroad_mpc.sim.runner import run_optimum
 from offroad_mpc.sim.uncertain_run import run_uncertain
 from offroad_mpc.studies.corpus import CLASSES, crossing_window_s, generate, profile_seed
-from offroad_mpc.studies.store import ResultStore, config_hash
+from offroad_mpc.studies.store import WORKER_LOST, ResultStore, config_hash
 
 OPTIMUM = "optimum"
 OPTIMUM_MARGIN = "optimum_margin"
@@ -200,9 +200,15 @@ def campaign(spec: RobustnessSpec, scenario: Scenario, store_path: str | Path, w
         if progress:
             progress(0, len(missing))
         failed = 0
-        for number, (key, case, record, error, elapsed) in enumerate(completed(run_job, missing, workers or default_workers()), 1):
-            store.add(key, case, record, error, elapsed)
-            failed += error is not None
+        for number, (index, result) in enumerate(resilient_map(run_job, missing, workers or default_workers()), 1):
+            if isinstance(result, WorkerLost):  # stored as lost: the next campaign runs it again
+                key, case, _ = missing[index]
+                store.add(key, case, None, f"WorkerLost: {result}", 0.0, WORKER_LOST)
+                failed += 1
+            else:
+                key, case, record, error, elapsed = result
+                store.add(key, case, record, error, elapsed)
+                failed += error is not None
             if progress:
                 progress(number, len(missing))
     return {"runs": len(every), "already_stored": len(every) - len(missing), "computed": len(missing), "failed": failed}
