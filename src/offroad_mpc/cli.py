@@ -49,7 +49,9 @@ from offroad_mpc.report.analysis import analysis, as_json_ready, format_text
 from offroad_mpc.report.console import progress_bar, reporter, summary_table
 from offroad_mpc.report.figures import comparison_figure, horizon_figure, surface_figure, traversability_figure
 from offroad_mpc.report.outputs import run_notes, write_optimum, write_sections, write_summary, write_time_series
+from offroad_mpc.report.distributions import Parameter, write_campaign_html
 from offroad_mpc.report.render import FigureWriter, render_run_figures, route_map_of
+from offroad_mpc.report.robustness_figures import crossing_rate_figure, energy_ratio_figure
 from offroad_mpc.report.run_report import write_run_report
 from offroad_mpc.report.study_html import write_study_html
 from offroad_mpc.report.study_report import write_report
@@ -84,6 +86,11 @@ from offroad_mpc.studies.store import ResultStore
 from offroad_mpc.studies import traction
 from offroad_mpc.studies.sweep import KNOWN as STUDY_SCHEMES
 from offroad_mpc.studies.sweep import AngleRange, StudySpec, SweepAborted
+from offroad_mpc.studies.robustness import PRESETS, RobustnessSpec
+from offroad_mpc.studies.robustness import aggregate as robustness_aggregate
+from offroad_mpc.studies.robustness import campaign as robustness_campaign
+from offroad_mpc.studies.robustness import markdown as robustness_table
+from offroad_mpc.studies.robustness import outcomes as robustness_outcomes
 from offroad_mpc.studies.sweep import sweep as run_sweep
 
 
@@ -646,6 +653,71 @@ def _stored_rows(store: Path) -> tuple[list[dict[str, Any]], dict[str, Any] | No
     if not rows:
         raise InputError(f"--store {store}: the store holds no runs")
     return rows, study
+
+
+@app.command()
+def robustness(
+    preset: Annotated[str, typer.Option(help="levels: reference (the targets' case), ranges (sensor range), spreads "
+                                             "(parameter spread) or all")] = "reference",
+    draws: Annotated[int, typer.Option(min=1, max=100_000, help="seeded draws per level")] = 100,
+    seed: Annotated[int, typer.Option(min=0, help="campaign seed")] = 0,
+    schemes: Annotated[str, typer.Option(help="comma-separated schemes")] = "economic_mpc,pid_voltage_tuned,mpc_voltage",
+    terrains: Annotated[str, typer.Option(help="comma-separated: ditch, slope_grid, irregular")] = "ditch,slope_grid",
+    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (the nominal robot, simulation)")] = None,
+    store: Annotated[Path, typer.Option(help="SQLite results store (resumed if it exists)")] = Path("results/robustness.sqlite"),
+    output: Annotated[Path, typer.Option(help="directory for robustness.json, robustness.md and figures")] = Path("results"),
+    workers: Annotated[int, typer.Option(min=1, max=256)] = 2,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Monte Carlo campaign in the uncertain world: sensed terrain, drawn robots, noisy sensors."""
+    names = list(PRESETS) if preset == "all" else [preset]
+    if any(name not in PRESETS for name in names):
+        raise InputError(f"--preset = {preset!r} is invalid: choose from {', '.join(PRESETS)} or all")
+    levels = list({level.name: level for name in names for level in PRESETS[name]}.values())
+    known = set(SCHEMES)
+    scheme_list = [name.strip() for name in schemes.split(",") if name.strip()]
+    unknown = [name for name in scheme_list if name not in known]
+    if unknown or not scheme_list:
+        raise InputError(f"--schemes = {schemes!r} is invalid: choose from {', '.join(SCHEMES)}")
+    try:
+        spec = RobustnessSpec(draws=draws, seed=seed, schemes=scheme_list, levels=levels,
+                              terrains=[t.strip() for t in terrains.split(",") if t.strip()])
+    except ValidationError as error:
+        raise input_error_from_validation(error, RobustnessSpec, prefix="robustness") from None
+    scenario = _scenario(config, None, None)
+    started = time.perf_counter()
+    with progress_bar(console, "robustness", "runs", quiet) as progress:
+        task = progress.add_task("robustness", total=None)
+        counts = robustness_campaign(spec, scenario, store, workers=workers, progress=reporter(progress, task))
+    elapsed = time.perf_counter() - started
+    with ResultStore(store) as results:
+        records = robustness_outcomes(spec, results.rows(), scenario)
+    summaries = robustness_aggregate(records)
+    output.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(output / "robustness.json", strict_json(
+        {"spec": spec.model_dump(), "counts": counts, "elapsed_s": elapsed, "summaries": summaries,
+         "records": records}) + "\n")
+    atomic_write_text(output / "robustness.md", robustness_table(summaries))
+    first = levels[0].name
+    energy_ratio_figure(records, first, output / "robustness_energy_ratio.png")
+    ranges = [(level.name, level.sensor_range_m) for level in levels if level.name.startswith("range ")]
+    if ranges:
+        crossing_rate_figure(summaries, ranges, "sensor range [m]", output / "robustness_range.png")
+    spreads = [(level.name, level.spread_factor) for level in levels if level.name.startswith("spread ")]
+    if spreads:
+        crossing_rate_figure(summaries, spreads, "parameter spread (x the reference: mass, f +-20 %, others +-5 %)",
+                             output / "robustness_spread.png")
+    finished = [r for r in records if "crossed" in r and r["eligible"]]
+    if finished:
+        write_campaign_html(output / "robustness.html", finished, group=("scheme", "level"), intro=(
+            "The eligible draws (the true robot's optimum crosses with its converter limits 10 % lower); the energy "
+            "ratio is the energy drawn to cross over that robot's optimum."), parameters=[
+            Parameter("sensor_range_m", "sensor range", "m"),
+            Parameter("spread_factor", "parameter spread", "x the reference")])
+    if not quiet:
+        stdout.print(robustness_table(summaries))
+        stdout.print(f"{counts['runs']} runs: {counts['already_stored']} already in {store}, {counts['computed']} "
+                     f"computed, {counts['failed']} failed ({elapsed:.1f} s); written to {output}")
 
 
 @app.command()

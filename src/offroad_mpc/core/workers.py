@@ -194,3 +194,4 @@ def parallel_map(
         if progress:
             progress(number, len(jobs))
     return results
+

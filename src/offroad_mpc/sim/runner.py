@@ -8,6 +8,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from offroad_mpc.control.controllers.base import Controller
 from offroad_mpc.control.controllers.schemes import (
     OPTIONAL_SCHEMES,
     SCHEMES,
@@ -70,12 +71,14 @@ def check_scenario(scenario: Scenario, schemes: Sequence[str] = ()) -> None:
 
 @dataclass
 class RunResult:
-    """One scheme's run: the full trajectory, its signals and its summary."""
+    """One scheme's run: the full trajectory, its signals and its summary (and, where the caller
+    built it, the controller as it ended the run: an estimator's history, say)."""
 
     scheme: str
     trajectory: Trajectory
     signals: dict[str, np.ndarray]
     summary: RunSummary
+    controller: Controller | None = None
 
 
 def run_scheme(

@@ -26,6 +26,26 @@ gives that current at mid-period speed.
 * **When the road it sees cannot be crossed from rest at the start**, it tries a run-up backwards
   onto the level road behind the start (the planner's :func:`plan_legs`, the same run-ups as the
   optimum's) and drives it first; if none helps it does not start, and says so.
+* **A road mapped while moving** (``Preview.known_until_m`` finite): the window ends where the map's
+  knowledge does, and there the plan must arrive slowly enough to stop within ``map_edge_stop_m``
+  (what lies beyond may be a drop it cannot climb out of): a free end speed up to that one, nothing
+  credited for speed carried into the unknown (``None``: it must arrive at rest). It re-plans
+  whenever a new map is published. When a re-plan
+  finds no speed at all at its next node from which the road it sees can be driven (a climb it
+  cannot make), it stops (``phase`` "hold") and says so in ``decision``. A longer partial map
+  whose plan is infeasible from the measured state (it ends where the robot could no longer stop,
+  or needs more speed than it has) does not replace a plan that works: the robot plans to stop
+  where the previous map ended, and if it comes to rest there with the longer map still not
+  drivable from there, it stays and says so (what lies beyond is unseen: a climb above the
+  sensor's view, say).
+* **A planning model that changes while it drives** (:meth:`EconomicMPC.update_planning_model`:
+  an online estimate of the robot, a margin below the speed limit): the next step re-plans with it.
+* **Breakaway** (``breakaway_acceleration_mps2``, off unless set; the uncertain world sets it):
+  creeping to a drop's edge is the energy-optimal approach, and there a plan with a slightly wrong
+  model (a map slope 1 deg off is most of the rolling load) holds a current that does not move the
+  robot. Below :data:`CREEP_SPEED_MPS` the held current is then at least the one that accelerates
+  the planning robot at that rate on the mapped slope (level if it falls), until it reaches
+  :data:`RELEASE_SPEED_MPS`.
 * **When the measured state is outside the feasible set** (slower than a climb ahead needs, or
   too fast to keep the speed limit before a drop), the controller relaxes in this order and counts
   each in its summary: (1) the deadline (``lambda`` back to zero), (2) the goal: it accelerates as
@@ -74,12 +94,19 @@ DEADLINE_CHECK_PERIODS = 10
 """With the finish in view, the planned arrival is checked against the deadline every this many
 control periods (a forward pass of the plan; a late one re-searches the multiplier)."""
 
+CREEP_SPEED_MPS = 0.02
+"""Below this measured speed a plan that moves on gets at least the breakaway current (when set) ..."""
+
+RELEASE_SPEED_MPS = 0.1
+"""... until the robot is this fast (a hysteresis: else it creeps on at the edge of moving)."""
+
 
 class EconomicMPC(Controller):
     """``economic_mpc``: energy-minimising feedback on the spatial DP's cost-to-go, with terrain preview."""
 
     name = "economic_mpc"
     manipulated_variable = Converter.VOLTAGE
+    uses_preview = True
 
     def __init__(
         self,
@@ -108,6 +135,12 @@ class EconomicMPC(Controller):
         self.speed_limit = float(speed_limit_mps)
         self.window_s = float(window_s)
         self.replan_distance = float(replan_distance_m)
+        self.speed_margin = float(speed_margin_mps)
+        self.dv_mps = float(dv_mps)
+        self.model_version = 0
+        self.breakaway_acceleration_mps2: float | None = None
+        self.map_edge_stop_m: float | None = None
+        self._edge_speed: tuple[int, float] | None = None
         # plan a little below the limit: the quasi-static plan does not see the electrical lag
         self.planner = SpatialPlanner(params, objective, speed_limit_mps - speed_margin_mps, dx_m, dv_mps,
                                       traction_margin=traction_margin)
@@ -115,7 +148,7 @@ class EconomicMPC(Controller):
         if name:
             self.name = name
         # the level road's value functions depend on the robot and the grid only: kept across runs
-        self._levels: dict[tuple[float, float], tuple[ValueFunction, float]] = {}
+        self._levels: dict[tuple[float, float, str | None], tuple[ValueFunction, float]] = {}
         self.reset()
 
     @property
@@ -137,6 +170,12 @@ class EconomicMPC(Controller):
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
         self._since_check = 0
+        self._map_edge = False
+        self._rejected_end: float | None = None
+        self._breaking_away = False
+        self.map_limited_replans = 0
+        self.kept_plans = 0
+        self.model_updates = 0
 
     def engage(self) -> None:
         """Plan afresh from the next measurement (a supervisor hands over to this controller);
@@ -144,6 +183,25 @@ class EconomicMPC(Controller):
         self._value = None
         self._window_end = -np.inf
         self.phase = "cross"
+
+    def update_planning_model(self, params: RobotParams, speed_margin_mps: float | None = None) -> None:
+        """Plan with ``params`` from now on (e.g. an online estimate of the robot) and, if given, plan
+        ``speed_margin_mps`` below the speed limit; the next step re-plans."""
+        margin = self.speed_margin if speed_margin_mps is None else float(speed_margin_mps)
+        if not (np.isfinite(margin) and 0 <= margin < self.speed_limit):
+            raise InputError(f"economic_mpc.speed_margin_mps = {margin!r} is invalid "
+                             f"(allowed range [0, {self.speed_limit:g}) m/s)")
+        self.params = params
+        self.speed_margin = margin
+        self.planner = SpatialPlanner(params, self.objective, self.speed_limit - margin, self.planner.dx, self.dv_mps)
+        self._constants = tr.robot_constants(params)
+        self._levels.clear()
+        self.model_version += 1
+        self.model_updates += 1
+        if self._run_up_value is not None:
+            level = Terrain.from_segments([(self.run_up_m, 0.0)], name="run-up")
+            self._run_up_value = self.planner.values(Road.of(level, 0.0, self.run_up_m, self.planner.dx),
+                                                     terminal_speed_max_mps=0.0)
 
     # ------------------------------------------------------------------ planning
     def _terrain(self, preview: Preview, measurement: Measurement) -> Terrain:
@@ -230,11 +288,17 @@ class EconomicMPC(Controller):
             start = math.floor(measurement.position_m / dx + 1e-9) * dx
         if end is None:
             end = min(terrain.finish_m, start + max(self.preview_distance_m, 2 * dx))
+        self._map_edge = preview.known_until_m < end - 1e-9
+        if self._map_edge:  # plan only over what is known, and be able to stop where that ends
+            end = max(preview.known_until_m, start + 2 * dx)
+            self.map_limited_replans += 1
         road = Road.of(terrain, start, end, dx)
-        self._value = self.planner.values(road, self.multiplier, self._terminal(terrain, end))
+        self._value = self._values(road, terrain, end)
         self._window_end = end
         self.replans += 1
-        if check_deadline and self._late(measurement, terrain):
+        # with a map's edge in the window the arrival is a guess (rated speed beyond): the deadline
+        # is searched once the finish is in view (a search is some fifteen dynamic programs)
+        if check_deadline and not self._map_edge and self._late(measurement, terrain):
             self._search_deadline(measurement, terrain, road, end)
         self.replan_times.append(time.perf_counter() - started)
 
@@ -245,8 +309,9 @@ class EconomicMPC(Controller):
             return np.inf
         arrival = measurement.time_s + plan.time_s[-1]
         rest = terrain.finish_m - self._window_end
-        if rest > 1e-9:
-            arrival += rest / max(plan.speed_mps[-1], 1e-3)  # at the speed it leaves the window with
+        if rest > 1e-9:  # at the speed it leaves the window with (at a map's edge: it goes on at the rated speed)
+            leaving = max(plan.speed_mps[-1], self.params.rated_speed_mps if self._map_edge else 1e-3)
+            arrival += rest / leaving
         return arrival
 
     def _late(self, measurement: Measurement, terrain: Terrain) -> bool:
@@ -268,7 +333,7 @@ class EconomicMPC(Controller):
 
         def duration(multiplier: float) -> float:
             self.multiplier = multiplier
-            self._value = values[multiplier] = self.planner.values(road, multiplier, self._terminal(terrain, end))
+            self._value = values[multiplier] = self._values(road, terrain, end)
             return self._arrival(measurement, terrain) - measurement.time_s
 
         multiplier, found = least_multiplier(duration, self.window_s - DEADLINE_MARGIN_S - measurement.time_s,
@@ -277,7 +342,34 @@ class EconomicMPC(Controller):
             multiplier = 0.0
             self.deadline_relaxed_steps += 1
         self.multiplier = multiplier
-        self._value = values.get(multiplier) or self.planner.values(road, multiplier, self._terminal(terrain, end))
+        self._value = values.get(multiplier) or self._values(road, terrain, end)
+
+    def _values(self, road: Road, terrain: Terrain, end: float) -> ValueFunction:
+        """The cost-to-go on the window: to rest at a map's edge, else onto the level road beyond."""
+        if self._map_edge:
+            if self.map_edge_stop_m is None:
+                return self.planner.values(road, self.multiplier, terminal_speed_max_mps=0.0)
+            # free end speed up to the stoppable one: nothing is credited for speed carried into the unknown
+            return self.planner.values(road, self.multiplier, terminal_speed_max_mps=self._stoppable_speed())
+        return self.planner.values(road, self.multiplier, self._terminal(terrain, end))
+
+    def _stoppable_speed(self) -> float:
+        """The highest speed from which the planning robot can stop within ``map_edge_stop_m`` on
+        level road [m/s] (the planner's own feasible set; cached per planning model)."""
+        if self._edge_speed is None or self._edge_speed[0] != self.model_version:
+            level = Terrain.from_segments([(self.map_edge_stop_m, 0.0)], name="stop")
+            value = self.planner.values(Road.of(level, 0.0, self.map_edge_stop_m, self.planner.dx),
+                                        terminal_speed_max_mps=0.0)
+            self._edge_speed = (self.model_version, float(max(value.high_speed[0], 0.0)))
+        return self._edge_speed[1]
+
+    def _cannot_cross(self, measurement: Measurement) -> bool:
+        """No speed at the next node of the window from which its road can be driven."""
+        road = self._value.road
+        j = int(np.searchsorted(road.position_m, measurement.position_m + 1e-9))
+        if j >= len(road.position_m):
+            return False
+        return not self._value.low_speed[j] <= self._value.high_speed[j]
 
     def _plan_from(self, measurement: Measurement):
         """The plan from the measured state along the current value function's road."""
@@ -291,7 +383,7 @@ class EconomicMPC(Controller):
     # ------------------------------------------------------------------ control
     def step(self, measurement: Measurement, preview: Preview) -> float:
         terrain = self._terrain(preview, measurement)
-        key = (id(preview.terrain), preview.road_indexing)
+        key = (id(preview.terrain), preview.road_indexing, self.model_version)
         if self._value is None:
             self._road_key = key
             self._start(measurement, preview, terrain)
@@ -305,13 +397,32 @@ class EconomicMPC(Controller):
             self.phase = "cross"
         x = measurement.position_m
         sees_finish = self._window_end >= terrain.finish_m - 1e-9
+        moved_on = not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance
         # at rest short of the finish the window does not move: re-plan anyway, so that the deadline
-        # is checked (a plan that creeps to rest where time is free would otherwise stay there)
-        stopped = abs(measurement.ground_speed_mps) < STOPPED_MPS and x < terrain.finish_m
+        # is checked (a plan that creeps to rest where time is free would otherwise stay there); at
+        # the edge of a partial map the map's own rule below decides
+        stopped = abs(measurement.ground_speed_mps) < STOPPED_MPS and x < terrain.finish_m and not self._map_edge
         if (key != self._road_key or preview.road_indexing == "time" or stopped
-                or (not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance)):
+                or (moved_on and not self._map_edge)):
             self._road_key = key
+            kept = (self._value, self._window_end, self._map_edge)
             self._replan(measurement, preview, terrain)
+            if (self._map_edge and kept[0] is not None and self._plan_from(measurement) is None
+                    and not self._cannot_cross(measurement)):
+                # a longer partial map that ends where the robot could no longer stop (on a drop) does
+                # not replace a plan that still works: it drives on the previous one until the map
+                # shows more
+                new = (self._value, self._window_end, self._map_edge)
+                self._value, self._window_end, self._map_edge = kept
+                # ... and the robot plans to stop where the previous map ended
+                self._value = self.planner.values(self._value.road, self.multiplier, terminal_speed_max_mps=0.0)
+                if self._plan_from(measurement) is None:
+                    self._value, self._window_end, self._map_edge = new
+                else:
+                    self.kept_plans += 1
+                    self._rejected_end = new[1]
+            elif self._plan_from(measurement) is not None:
+                self._rejected_end = None
         elif sees_finish:
             # with the finish in view nothing is re-planned; a plan that arrives just in time can
             # still fall behind it (the plant is not the plan's model): the deadline is re-checked
@@ -320,6 +431,13 @@ class EconomicMPC(Controller):
                 self._since_check = 0
                 if self._late(measurement, terrain):
                     self._search_deadline(measurement, terrain, self._value.road, self._window_end)
+        if (self._map_edge and self._rejected_end is not None and abs(measurement.ground_speed_mps) < 5e-3
+                and x >= self._window_end - 1.5 * self.planner.dx):
+            # at rest where the known road ends, and the longer map cannot be driven from here
+            self.phase = "hold"
+            self.decision = (f"cannot cross the road it has mapped up to x = {self._rejected_end:.2f} m from rest at "
+                             f"x = {x:.2f} m (what lies beyond is unseen): stops")
+            return self._hold(measurement, terrain)
         return self._command(self._value, x, max(measurement.ground_speed_mps, 0.0), measurement)
 
     def _hold(self, measurement: Measurement, terrain: Terrain) -> float:
@@ -367,7 +485,20 @@ class EconomicMPC(Controller):
             return self._voltage(upper, measurement, load, sign)  # too slow: the strongest acceleration allowed
         if kind == 1:
             return float(control)  # the converter's limit held
+        if self.breakaway_acceleration_mps2 is not None and sign > 0:
+            self._breaking_away = v < (RELEASE_SPEED_MPS if self._breaking_away else CREEP_SPEED_MPS)
+            if self._breaking_away:
+                control = max(control, self._breakaway_current(slope, measurement))
         return self._voltage(control, measurement, load, sign)
+
+    def _breakaway_current(self, slope: float, measurement: Measurement) -> float:
+        """The current that accelerates the planning robot at ``breakaway_acceleration_mps2`` from
+        where it stands, on the mapped slope or level if that is downhill [A]."""
+        p = self.params
+        torque = (tr.load_torque(self._constants, max(slope, 0.0))
+                  + p.damping_Nm_s_per_rad * measurement.motor_speed_rad_s
+                  + p.effective_inertia_kg_m2 * p.motor_speed_rad_s(self.breakaway_acceleration_mps2))
+        return min(torque / p.torque_constant_Nm_per_A, p.current_limit_A)
 
     def _voltage(self, current: float, measurement: Measurement, load: float, sign: float = 1.0) -> float:
         """The armature voltage that gives ``current`` at the speed the model expects half a period
@@ -401,6 +532,11 @@ class EconomicMPC(Controller):
             "run_up_m": self.run_up_m,
             "decision": self.decision,
             "terminal_level_road_m": float(max((value.road.position_m[-1] for value, _ in self._levels.values()), default=0.0)),
+            "cannot_cross": self.phase == "hold",
+            "map_limited_replans": self.map_limited_replans,
+            "kept_plans": self.kept_plans,
+            "model_updates": self.model_updates,
+            "planned_speed_margin_mps": self.speed_margin,
             "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
             "replan_time_max_ms": float(np.max(self.replan_times) * 1e3) if self.replan_times else None,
         }
