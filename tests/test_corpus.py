@@ -115,7 +115,7 @@ def test_steady_speed_matches_the_closed_form():
         K, R, b = p.torque_constant_Nm_per_A, p.armature_resistance_ohm, p.damping_Nm_s_per_rad
         w = (0.98 * p.voltage_limit_V - R * torque / K) / (K + R * b / K)
         assert steady_speed_mps(p, np.array([a]))[0] == pytest.approx(p.wheel_radius_m * w / p.gear_ratio, rel=1e-9)
-    # the brief: about 1.6 m/s on the level, stall gradeability 12.05 deg at 4.3 V
+    # the design notes: about 1.6 m/s on the level, stall gradeability 12.05 deg at 4.3 V
     assert steady_speed_mps(p, np.array([0.0]))[0] == pytest.approx(1.64, abs=0.01)
     assert steady_speed_mps(p, np.radians([12.0, 12.1])).tolist()[1] == 0.0
     assert steady_speed_mps(p, np.radians([12.0]))[0] > 0.0

@@ -30,7 +30,7 @@ def test_mpt3_regulation_example():
 
 
 def dc_servomotor():
-    # ../shared/references/matlab-dc-servomotor.md (MATLAB MPC Toolbox example, mpcmotormodel)
+    # MathWorks, Model Predictive Control Toolbox example "DC Servomotor with Constraint on Unmeasured Output" (mpcmotormodel)
     length, d, shear, JM, BM, R, KT, gear = 1.0, 0.02, 81.5e9, 0.5, 0.1, 20.0, 10.0, 20.0
     k_theta = shear * (np.pi / 32) * d**4 / length
     J_shaft = 7850 * np.pi * (d / 2) ** 2 * length * (d / 2) ** 2 / 2

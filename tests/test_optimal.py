@@ -87,8 +87,8 @@ def test_impossible_limits_are_reported_not_invented(params, ditch):
 
 
 def _quasi_static_rhs(params, slope, voltage=None, current=None, frozen_damping_speed=None):
-    """d(x, w, charge)/dt of the quasi-static motor, written here from (2-1), (2-2) and the load of
-    the brief (forward motion, gearbox by power flow), independently of the planner's code. With
+    """d(x, w, charge)/dt of the quasi-static motor, written here from (2-1), (2-2) and the wheel load
+    of docs/model.md (forward motion, gearbox by power flow), independently of the planner's code. With
     ``frozen_damping_speed`` the damping torque is b times that speed (the planner's stated model
     for a held current)."""
     p = params

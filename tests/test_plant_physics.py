@@ -92,7 +92,7 @@ def test_terminal_speed_on_47_deg_at_minus_4_3_V(params):
     k, r, b = p.torque_constant_Nm_per_A, p.armature_resistance_ohm, p.damping_Nm_s_per_rad
     w = (-4.3 * 0.98 - r * torque / k) / (k + r * b / k)
     expected = w * p.wheel_radius_m / p.gear_ratio
-    assert expected == pytest.approx(2.25, abs=0.05)  # the brief: "about 2.25 m/s"
+    assert expected == pytest.approx(2.25, abs=0.05)  # the design notes: "about 2.25 m/s"
     _, sig = constant(p, Terrain.from_segments([(100.0, -47.0)]), -4.3, 8.0)
     assert sig["speed_mps"][-1] == pytest.approx(expected, rel=1e-3)
 
