@@ -5,6 +5,7 @@ optimum. The full corpus and the 5 x 5 grid are `benchmarks/corpus.py` (and the 
 import pytest
 
 from offroad_mpc.core.scenario import Scenario, TerrainSpec
+from offroad_mpc.sim.oracle import crossability
 from offroad_mpc.studies import crossing_benchmark
 from offroad_mpc.studies.corpus import corpus
 
@@ -50,3 +51,15 @@ def test_economic_mpc_near_the_certified_optimum_on_unseen_roads():
 def test_economic_mpc_on_the_whole_corpus():
     rows = crossing_benchmark.run([(entry.id, entry.scenario()) for entry in corpus()], ("economic_mpc",))
     check(rows)
+
+
+def test_oracle_brakes_earlier_where_full_effort_breaks_the_limit():
+    # an 8 kg robot on the corpus's first ditch: at full effort it crosses, but reaches 3.17 m/s on the
+    # drop (the proportional brake at the limit is too late for its weight); braking earlier crosses
+    # within the 3 m/s limit, as the optimum and the economic MPC do (benchmarks/corpus.py)
+    entry = next(e for e in corpus() if e.id == "ditch-1-m8")
+    oracle = crossability(entry.scenario())
+    first = oracle.attempts[0]
+    assert first.crossed and first.max_speed_mps > 3.0 * 1.01
+    assert oracle.crossable and oracle.run_up_m == 0.0
+    assert oracle.attempts[-1].max_speed_mps <= 3.0 * (1 + 1e-3)

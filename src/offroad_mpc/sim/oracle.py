@@ -2,8 +2,10 @@
 
 It simulates the full plant under maximum effort (:class:`offroad_mpc.control.controllers.max_effort.MaxEffort`:
 full forward voltage, braking only as the speed limit needs), from rest at the start and after
-run-ups backwards onto the level road behind the start, for a long time (no metrics window, no
-energy): a road is crossable when one of them reaches the finish. It answers with and without the
+run-ups backwards onto the level road behind the start, and, where those cross only above the
+speed limit, with a lower speed held on level ground (arriving slowly at a drop that a fast robot
+cannot brake on), for a long time (no metrics window, no energy): a road is crossable when one of
+them reaches the finish. It answers with and without the
 speed limit.
 """
 
@@ -22,6 +24,11 @@ from offroad_mpc.sim.simulate import simulate
 
 RUN_UPS_M = (0.0, 0.5, 1.0, 2.0, 4.0)
 """Run-ups tried, in this order [m] (0: from rest at the start)."""
+
+SLOW_DOWNS = ((0.1, math.inf), (0.3, math.inf), (0.6, math.inf), (0.3, 0.5), (0.6, 0.25))
+"""``(braking margin below the speed limit [m/s], speed held on level ground [m/s])`` tried from
+rest when full effort breaks the speed limit somewhere: a heavy robot on a steep drop needs to start
+braking earlier, or to arrive at the drop slowly, to stay within the limit."""
 
 
 @dataclass(frozen=True)
@@ -50,8 +57,10 @@ class Crossability:
                 "attempts": [vars(a) for a in self.attempts]}
 
 
-def _attempt(scenario: Scenario, terrain: Terrain, speed_limit_mps: float, run_up_m: float, duration_s: float) -> Attempt:
-    controller = MaxEffort(scenario.robot, speed_limit_mps, run_up_m, scenario.simulation.control_period_s)
+def _attempt(scenario: Scenario, terrain: Terrain, speed_limit_mps: float, run_up_m: float, duration_s: float,
+             margin_mps: float = 0.02, level_speed_mps: float = math.inf) -> Attempt:
+    controller = MaxEffort(scenario.robot, speed_limit_mps, run_up_m, scenario.simulation.control_period_s,
+                           margin_mps=margin_mps, level_speed_mps=level_speed_mps)
     trajectory = simulate(build_plant(scenario, terrain), controller, duration_s)
     position = trajectory.column("position_m")
     speed = trajectory.column("motor_speed_rad_s") * scenario.robot.wheel_radius_m / scenario.robot.gear_ratio
@@ -98,6 +107,14 @@ def crossability(scenario: Scenario, terrain: Terrain | None = None, run_ups_m: 
         if attempt.crossed and attempt.max_speed_mps <= limit * (1 + 1e-3):
             within = run_up
             break
+    if within is None and any(a.crossed for a in attempts):
+        # it crosses, but too fast somewhere: brake earlier, or arrive at the features slowly
+        for margin, level_speed in SLOW_DOWNS:
+            attempt = _attempt(scenario, road, limit, 0.0, duration_s, margin, level_speed)
+            attempts.append(attempt)
+            if attempt.crossed and attempt.max_speed_mps <= limit * (1 + 1e-3):
+                within = 0.0
+                break
     free = any(a.crossed for a in attempts)
     if not free:
         for run_up in run_ups_m:
