@@ -661,7 +661,10 @@ def robustness(
                                              "(parameter spread) or all")] = "reference",
     draws: Annotated[int, typer.Option(min=1, max=100_000, help="seeded draws per level")] = 100,
     seed: Annotated[int, typer.Option(min=0, help="campaign seed")] = 0,
-    schemes: Annotated[str, typer.Option(help="comma-separated schemes")] = "economic_mpc,pid_voltage_tuned,mpc_voltage",
+    scheme: Annotated[Optional[list[SimulatedScheme]], typer.Option(  # type: ignore[valid-type]
+        "--scheme", "-s", help="scheme to run (repeat the option for several; default economic_mpc, "
+                               "pid_voltage_tuned, mpc_voltage)")] = None,
+    schemes: Annotated[Optional[str], typer.Option(hidden=True, help="earlier spelling: comma-separated schemes")] = None,
     terrains: Annotated[str, typer.Option(help="comma-separated: ditch, slope_grid, irregular")] = "ditch,slope_grid",
     config: Annotated[Optional[Path], typer.Option(help="scenario TOML file (the nominal robot, simulation)")] = None,
     store: Annotated[Path, typer.Option(help="SQLite results store (resumed if it exists)")] = Path("results/robustness.sqlite"),
@@ -674,11 +677,12 @@ def robustness(
     if any(name not in PRESETS for name in names):
         raise InputError(f"--preset = {preset!r} is invalid: choose from {', '.join(PRESETS)} or all")
     levels = list({level.name: level for name in names for level in PRESETS[name]}.values())
-    known = set(SCHEMES)
-    scheme_list = [name.strip() for name in schemes.split(",") if name.strip()]
-    unknown = [name for name in scheme_list if name not in known]
+    scheme_list = [_value(name) for name in scheme or []] + _comma_list(schemes, "--schemes")
+    if scheme is None and schemes is None:
+        scheme_list = ["economic_mpc", "pid_voltage_tuned", "mpc_voltage"]
+    unknown = [name for name in scheme_list if name not in SCHEMES]
     if unknown or not scheme_list:
-        raise InputError(f"--schemes = {schemes!r} is invalid: choose from {', '.join(SCHEMES)}")
+        raise InputError(f"--scheme = {', '.join(scheme_list) or repr('')} is invalid: choose from {', '.join(SCHEMES)}")
     try:
         spec = RobustnessSpec(draws=draws, seed=seed, schemes=scheme_list, levels=levels,
                               terrains=[t.strip() for t in terrains.split(",") if t.strip()])
