@@ -4,9 +4,12 @@ lost or duplicated and no output half-written."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
+import socket
+import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -144,6 +147,79 @@ def test_a_dask_cluster_without_workers_ends_the_sweep_and_the_store_resumes(tmp
         assert results.rows() == [] and results.study() is not None
     resumed = sweep(SPEC, Scenario(), store, workers=1)
     assert resumed["computed"] == 6 and resumed["already_stored"] == 0
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _stored(store: Path) -> list[tuple]:
+    """``(hash, error_kind)`` of every stored run, read without the store's lock (the sweep writes)."""
+    if not store.exists():
+        return []
+    with contextlib.closing(sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=5)) as connection:
+        try:
+            return connection.execute("SELECT hash, error_kind FROM runs").fetchall()
+        except sqlite3.OperationalError:  # the sweep has not created its tables yet
+            return []
+
+
+@pytest.mark.slow
+def test_killing_the_last_dask_worker_ends_the_sweep_in_one_line_and_the_store_resumes(tmp_path):
+    # a worker without a nanny: killed, nothing restarts it, and the cluster is left without any
+    pytest.importorskip("dask.distributed")
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                  "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--no-nanny",
+                                   "--nthreads", "1", "--no-dashboard"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        store = tmp_path / "k.sqlite"
+        timeout_s = 3.0
+        command = [sys.executable, "-m", "offroad_mpc.cli", "sweep", "--store", str(store), "--downhill", "-47:-45",
+                   "--uphill", "12:13", "-s", "open_loop_voltage", "--scheduler", address,
+                   "--no-worker-timeout", str(timeout_s), "--quiet"]
+        messages = tmp_path / "stderr.txt"
+        sweeping = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=messages.open("w"))
+        deadline = time.monotonic() + 120
+        while not _stored(store) and sweeping.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert sweeping.poll() is None, messages.read_text()
+        before = len(_stored(store))
+        assert 1 <= before < 6
+        worker.kill()  # kill -9 of the last worker
+        killed = time.monotonic()
+        try:
+            sweeping.wait(timeout=timeout_s + 30)
+        except subprocess.TimeoutExpired:
+            sweeping.kill()
+            pytest.fail(f"the sweep did not end {timeout_s + 30:g} s after its last worker died: {messages.read_text()}")
+        waited = time.monotonic() - killed
+        error = messages.read_text()
+        assert sweeping.returncode == 1, error
+        lines = error.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in error, error
+        assert f"no Dask worker for {timeout_s:g} s" in lines[0] and "run the same sweep again to resume" in lines[0]
+        assert timeout_s <= waited < timeout_s + 15
+        rows = _stored(store)
+        assert len(rows) == len({key for key, _ in rows}) >= before  # nothing lost, nothing twice
+        resumed = subprocess.run(command[:command.index("--scheduler")] + ["--workers", "1"], capture_output=True,
+                                 text=True, timeout=300)
+        assert resumed.returncode == 0, resumed.stderr
+        rows_after = _stored(store)
+        assert len(rows_after) == 6 and len({key for key, _ in rows_after}) == 6
+        assert {key for key, _ in rows} <= {key for key, _ in rows_after}
+        assert all(kind is None for _, kind in rows_after)
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                process.kill()
+                process.wait(timeout=10)
 
 
 def test_an_unreachable_scheduler_is_one_error_soon_and_leaves_no_store(tmp_path):

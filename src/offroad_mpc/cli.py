@@ -85,7 +85,7 @@ from offroad_mpc.studies.slope_grid import markdown as slope_grid_markdown
 from offroad_mpc.studies.store import ResultStore
 from offroad_mpc.studies import traction
 from offroad_mpc.studies.sweep import KNOWN as STUDY_SCHEMES
-from offroad_mpc.studies.sweep import AngleRange, StudySpec, SweepAborted
+from offroad_mpc.studies.sweep import NO_WORKER_TIMEOUT_S, AngleRange, StudySpec, SweepAborted
 from offroad_mpc.studies.robustness import PRESETS, RobustnessSpec
 from offroad_mpc.studies.robustness import aggregate as robustness_aggregate
 from offroad_mpc.studies.robustness import campaign as robustness_campaign
@@ -615,6 +615,10 @@ def sweep(
     horizon_schemes: Annotated[Optional[str], typer.Option(hidden=True, help="earlier spelling, comma separated")] = None,
     workers: Annotated[int, typer.Option(min=1, max=256, help="local worker processes")] = 2,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask distributed scheduler address (host:port)")] = None,
+    no_worker_timeout_s: Annotated[float, typer.Option(
+        "--no-worker-timeout", min=1.0, max=86400.0,
+        help="seconds a Dask cluster may have no worker before the sweep ends (resumable, exit status 1)")
+    ] = NO_WORKER_TIMEOUT_S,
     quiet: QUIET = False,
 ) -> None:
     """Sweep ditch angles x schemes x horizons into a resumable results store."""
@@ -639,7 +643,8 @@ def sweep(
     started = time.perf_counter()
     with progress_bar(console, "sweep", "runs", quiet) as progress:
         task = progress.add_task("sweep", total=None)
-        counts = run_sweep(spec, scenario, store, workers=workers, scheduler=scheduler, progress=reporter(progress, task))
+        counts = run_sweep(spec, scenario, store, workers=workers, scheduler=scheduler, progress=reporter(progress, task),
+                           no_worker_timeout_s=no_worker_timeout_s)
     if not quiet:
         lost = f", {counts['lost']} lost (their worker died; run the sweep again to retry them)" if counts["lost"] else ""
         stdout.print(Text(f"{counts['cases']} cases: {counts['already_stored']} already in {store}, {counts['computed']} "

@@ -182,13 +182,80 @@ def _matvec_add(m, a0, a1, a2, out0, out1, out2):
 
 
 @njit(cache=True)
+def constant_remainder(p, w, current, w_end, current_end) -> bool:
+    """Whether the sub-step from ``(w, I)`` to ``(w_end, I_end)`` stays on one side of the brush
+    current band and of the rolling speed band, where the brush drop, the rolling resistance and
+    the gearbox factor are constant (their regularised signs are +-1)."""
+    band_i = p[P_IBAND]
+    band_v = p[P_VEPS] / p[P_R_OVER_I]
+    if abs(current) < band_i or abs(current_end) < band_i or (current > 0.0) != (current_end > 0.0):
+        return False
+    return not (abs(w) < band_v or abs(w_end) < band_v or (w > 0.0) != (w_end > 0.0))
+
+
+@njit(cache=True)
+def exact_energies(h, phi1, spread, p, edges, sines, cosines, coordinate, w, current, voltage, n_w, n_i, energies):
+    """Add the exact integrals over a sub-step of every power term when the remainder ``(n_w, n_i)``
+    is constant: ``y = (w, I)`` then solves ``y' = B y + n`` exactly (``B``: the (w, I) block of the
+    linear part), ``y(t) = y* + exp(tB) d`` with ``y* = -B^-1 n``, ``d = y(0) - y*``, so
+
+        int y dt     = h y* + Phi1 d,                  Phi1 = int_0^h exp(tB) dt
+        int y y^T dt = h y* y*^T + (Phi1 d) y*^T + y* (Phi1 d)^T + M,
+        vec(M)       = S vec(d d^T),                   S = int_0^h exp(t (B (+) B)) dt
+
+    (Van Loan, Computing integrals involving the matrix exponential, IEEE TAC 23, 1978). Every power
+    term is linear in w and I or a multiple of w^2 or I^2 there (:func:`powers` with the signs
+    held), so its integral is exact; the state the ETD2RK step reaches is the same exact solution.
+    """
+    # (w, I) block of the linear part and its inverse (det = (b R + K^2) / (J L) > 0)
+    b11 = -p[P_B] / p[P_J]
+    b12 = p[P_K] / p[P_J]
+    b21 = -p[P_K] / p[P_L]
+    b22 = -p[P_R] / p[P_L]
+    det = b11 * b22 - b12 * b21
+    star_w = -(b22 * n_w - b12 * n_i) / det
+    star_i = -(-b21 * n_w + b11 * n_i) / det
+    d_w = w - star_w
+    d_i = current - star_i
+    g_w = phi1[1, 1] * d_w + phi1[1, 2] * d_i
+    g_i = phi1[2, 1] * d_w + phi1[2, 2] * d_i
+    int_w = h * star_w + g_w
+    int_i = h * star_i + g_i
+    # vec(d d^T) row-major: (ww, wI, Iw, II)
+    dd_wi = d_w * d_i
+    m_ww = spread[0, 0] * d_w * d_w + (spread[0, 1] + spread[0, 2]) * dd_wi + spread[0, 3] * d_i * d_i
+    m_ii = spread[3, 0] * d_w * d_w + (spread[3, 1] + spread[3, 2]) * dd_wi + spread[3, 3] * d_i * d_i
+    int_ww = h * star_w * star_w + 2.0 * g_w * star_w + m_ww
+    int_ii = h * star_i * star_i + 2.0 * g_i * star_i + m_ii
+    sin_a, cos_a, _ = slope_trig(edges, sines, cosines, coordinate)
+    s = laws.regularised_sign(p[P_R_OVER_I] * w, p[P_VEPS])
+    t_wheel = laws.static_wheel_torque_Nm(p[P_GR_OVER_N], p[P_F], sin_a, cos_a, s)
+    g = laws.gearbox_factor(t_wheel, s, p[P_ETA])
+    electrical = voltage * int_i
+    energies[0] += electrical
+    if voltage * current > 0.0:  # the current keeps its sign: drawn power all step or none
+        energies[1] += electrical
+    energies[2] += p[P_R] * int_ii
+    energies[3] += laws.brush_drop_V(voltage, current, p[P_BRUSH], p[P_IBAND]) * int_i
+    energies[4] += p[P_B] * int_ww
+    energies[5] += laws.gearbox_loss_W(t_wheel, p[P_INV_I], g) * int_w
+    energies[6] += laws.rolling_resistance_force_N(p[P_G_OVER_N], p[P_F], cos_a, s) * p[P_R_OVER_I] * int_w
+    energies[7] += laws.grade_force_N(p[P_G_OVER_N], sin_a) * p[P_R_OVER_I] * int_w
+
+
+@njit(cache=True)
 def etd_step(
-    h, phi0, phi1, phi2, phi0_half, phi1_half, p, edges, sines, cosines, time_indexed,
+    h, phi0, phi1, phi2, phi0_half, phi1_half, spread, p, edges, sines, cosines, time_indexed,
     t, x, w, current, voltage, nw0, energies, p_start, p_mid, p_end,
 ):
-    """One ETD2RK sub-step with the voltage held; adds Simpson-integrated energies.
+    """One ETD2RK sub-step with the voltage held; adds the sub-step's energies.
 
-    Returns the new (x, w, I) and the road coordinate at the predictor (for edge detection).
+    Where the nonlinear remainder is the same at the start and at the predictor and the state stays
+    outside the current and speed bands (:func:`constant_remainder`), the step is the exact affine
+    solution and its energies are integrated exactly (:func:`exact_energies`, ``spread``: the
+    sub-step's :func:`offroad_mpc.physics.plant.Plant` second-moment propagator); elsewhere by
+    Simpson's rule with the ETD1 midpoint. Returns the new (x, w, I) and the road coordinate at the
+    predictor (for edge detection).
     """
     coordinate = p[P_VNOM] * t if time_indexed else x
     n1w = nw0
@@ -201,6 +268,9 @@ def etd_step(
     coordinate_a = p[P_VNOM] * (t + h) if time_indexed else ax
     n2w, n2i, _ = nonlinear(p, edges, sines, cosines, coordinate_a, aw, ai, voltage)
     nx, nw, ni = _matvec_add(phi2, 0.0, n2w - n1w, n2i - n1i, ax, aw, ai)
+    if n2w == n1w and n2i == n1i and constant_remainder(p, w, current, nw, ni):
+        exact_energies(h, phi1, spread, p, edges, sines, cosines, coordinate, w, current, voltage, n1w, n1i, energies)
+        return nx, nw, ni, coordinate_a
     powers(p, edges, sines, cosines, coordinate, w, current, voltage, p_start)
     coordinate_m = p[P_VNOM] * (t + 0.5 * h) if time_indexed else mx
     powers(p, edges, sines, cosines, coordinate_m, mw, mi, voltage, p_mid)
@@ -225,7 +295,7 @@ cancel). Further crossings in the period keep the 1/64 micro-step resolution."""
 
 @njit(cache=True)
 def refined_step(
-    h, fine_props, nano_props, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
+    h, fine_props, nano_props, spreads, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
     energies, p_start, p_mid, p_end, trial, nano_budget,
 ):
     """A sub-step that crosses a slope edge, in REFINE micro-steps; a micro-step that still
@@ -241,7 +311,7 @@ def refined_step(
         for j in range(N_ENERGIES):
             trial[j] = energies[j]
         nx, nw, ni, ca = etd_step(
-            hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4],
+            hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4], spreads[1],
             p, edges, sines, cosines, time_indexed, tm, x, w, current, voltage, nw0,
             trial, p_start, p_mid, p_end,
         )
@@ -252,7 +322,7 @@ def refined_step(
                 cq = p[P_VNOM] * tq if time_indexed else x
                 qw0, _, _ = nonlinear(p, edges, sines, cosines, cq, w, current, 0.0)
                 x, w, current, _ = etd_step(
-                    hn, nano_props[0], nano_props[1], nano_props[2], nano_props[3], nano_props[4],
+                    hn, nano_props[0], nano_props[1], nano_props[2], nano_props[3], nano_props[4], spreads[2],
                     p, edges, sines, cosines, time_indexed, tq, x, w, current, voltage, qw0,
                     energies, p_start, p_mid, p_end,
                 )
@@ -290,13 +360,14 @@ def converter_output(p, effective: float, current: float) -> tuple:
 
 @njit(cache=True)
 def advance(
-    state, t0, n_sub, h, props, fine_props, nano_props,
+    state, t0, n_sub, h, props, fine_props, nano_props, spreads,
     p, edges, sines, cosines, time_indexed, mode, command, log, row, energies,
 ):
     """Integrate ``n_sub`` sub-steps of length ``h`` with the converter command held.
 
     ``props`` and ``fine_props`` stack (exp(hA), h phi1, h phi2, exp(hA/2), h/2 phi1(hA/2)) for the
-    sub-step and for the refinement micro-step. ``state`` (x, w, I) and ``energies`` (cumulative,
+    sub-step and for the refinement micro-step; ``spreads`` the second-moment propagators of
+    :func:`exact_energies` for the sub-, micro- and nano-step. ``state`` (x, w, I) and ``energies`` (cumulative,
     one motor) are updated in place; one log row per sub-step is written from ``row`` on (the
     state at the end of the sub-step). Returns the time spent at a converter limit [s].
     """
@@ -330,12 +401,12 @@ def advance(
         for j in range(N_ENERGIES):
             trial[j] = energies[j]
         nx, nw, ni, coordinate_a = etd_step(
-            h, props[0], props[1], props[2], props[3], props[4], p, edges, sines, cosines,
+            h, props[0], props[1], props[2], props[3], props[4], spreads[0], p, edges, sines, cosines,
             time_indexed, t, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
         )
         if segment_of(edges, coordinate_a) != segment_of(edges, coordinate):
             x, w, current, nano_used = refined_step(
-                h, fine_props, nano_props, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
+                h, fine_props, nano_props, spreads, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
                 energies, p_start, p_mid, p_end, trial, nano_budget,
             )
             nano_budget -= nano_used

@@ -136,6 +136,8 @@ class Plant:
             self._props = self._propagator_stack(self.step_s)
             self._fine_props = self._propagator_stack(self.step_s / integrator.REFINE)
             self._nano_props = self._propagator_stack(self.step_s / integrator.REFINE**2)
+            steps = [self.step_s / integrator.REFINE**level for level in range(3)]
+            self._spreads = np.ascontiguousarray(np.stack([self.second_moment_propagator(h) for h in steps]))
 
     # ------------------------------------------------------------------ model
     def linear_matrix(self) -> np.ndarray:
@@ -149,6 +151,16 @@ class Plant:
                 [0.0, -p.torque_constant_Nm_per_A / p.armature_inductance_H, -p.armature_resistance_ohm / p.armature_inductance_H],
             ]
         )
+
+    def second_moment_propagator(self, h: float) -> np.ndarray:
+        """``S = int_0^h exp(t (B (+) B)) dt`` (4 x 4, row-major vec of a 2 x 2 matrix): the integral
+        of ``exp(tB) X exp(tB^T)`` over a sub-step is ``S vec(X)``, ``B`` the (w, I) block of
+        :meth:`linear_matrix` (the exact energy quadrature of
+        :func:`offroad_mpc.physics.integrator.exact_energies`)."""
+        block = self.linear_matrix()[1:, 1:]
+        kronecker_sum = np.kron(block, np.eye(2)) + np.kron(np.eye(2), block)
+        _, integral, _ = self._propagators(h, kronecker_sum)
+        return integral
 
     def _propagators(self, h: float, matrix: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """exp(hA), h phi1(hA), h phi2(hA) from one block matrix exponential (A may be singular;
@@ -256,7 +268,7 @@ class Plant:
             )
         saturated = integrator.advance(
             state, float(time_s), int(substeps), self.step_s,
-            self._props, self._fine_props, self._nano_props,
+            self._props, self._fine_props, self._nano_props, self._spreads,
             self._p, self._edges, self._sines, self._cosines, self.time_indexed,
             mode, float(command), log, int(row), energies,
         )
