@@ -13,6 +13,7 @@ import pytest
 from offroad_mpc.control.controllers import ConstantCommand, SpeedPID
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.terrain import Terrain
+from offroad_mpc.physics import laws
 from offroad_mpc.physics.plant import Converter, Plant
 from offroad_mpc.physics.radau import integrate_fast, integrate_reference
 from offroad_mpc.sim.metrics import energy_balance, signals
@@ -201,3 +202,21 @@ def test_time_indexed_road_follows_time_not_position(params, ditch):
     # 1.2 m of level at 0.5 m/s: the downhill begins at 2.4 s wherever the robot is
     assert np.all(slope[(t > 0.1) & (t < 2.39)] == 0.0)
     assert np.allclose(slope[(t > 2.41) & (t < 5.39)], -47.0)
+
+
+@pytest.mark.parametrize("voltage, speed", [(4.3, 0.0), (4.3, 300.0), (0.0, 300.0), (-2.0, 300.0), (-4.3, -50.0), (1.0, 200.0)])
+def test_quasi_static_current_at_voltage_inverts_the_quasi_static_voltage(params, voltage, speed):
+    # by hand, (2-1) with dI/dt = 0 and the brush drop opposing the current:
+    # V (1 - beta sgn(I) sgn(V)) = R I + K w, tried with I > 0 and I < 0; neither: I = 0 (inside the brush dead band)
+    p = params
+    k, r, beta = p.torque_constant_Nm_per_A, p.armature_resistance_ohm, p.brush_drop_fraction
+    expected = 0.0
+    for sign in (1.0, -1.0):
+        current = (voltage - beta * abs(voltage) * sign - k * speed) / r
+        if current * sign > 0:
+            expected = current
+            break
+    current = laws.quasi_static_current_at_voltage_A(voltage, speed, r, k, beta)
+    assert current == pytest.approx(expected, abs=1e-12)
+    if abs(current) > 0.5:  # outside the brush band the quasi-static voltage of that current is the voltage again
+        assert laws.quasi_static_voltage_V(current, speed, r, k, beta, p.brush_current_band_A) == pytest.approx(voltage, rel=1e-9)

@@ -351,6 +351,20 @@ def quasi_static_voltage_V(
 
 
 @njit(cache=True)
+def quasi_static_current_at_voltage_A(
+    voltage_V: float, motor_speed_rad_s: float, resistance_ohm: float, torque_constant: float, brush_fraction: float,
+) -> float:
+    """Current of the quasi-static motor at the converter voltage ``voltage_V``: the inverse of
+    :func:`quasi_static_voltage_V` with a sharp brush sign (the drop opposes the current that results) [A]."""
+    back_emf = torque_constant * motor_speed_rad_s
+    current = (net_armature_voltage_V(voltage_V, 1.0, brush_fraction, 0.0) - back_emf) / resistance_ohm
+    if current > 0.0:
+        return current
+    current = (net_armature_voltage_V(voltage_V, -1.0, brush_fraction, 0.0) - back_emf) / resistance_ohm
+    return current if current < 0.0 else 0.0
+
+
+@njit(cache=True)
 def electrical_power_W(voltage_V: float, current_A: float) -> float:
     """Electrical input power of one motor, ``V_a I_a`` [W] (negative when regenerating)."""
     return voltage_V * current_A

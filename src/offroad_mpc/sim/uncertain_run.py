@@ -7,6 +7,7 @@ from typing import Callable
 
 from offroad_mpc.control.controllers.adaptive import EstimatingController
 from offroad_mpc.control.controllers.base import Controller
+from offroad_mpc.control.controllers.economic_mpc import STUCK_BREAKAWAY_MPS2
 from offroad_mpc.control.controllers.schemes import build_controller
 from offroad_mpc.control.load_estimation import LoadEstimator
 from offroad_mpc.core.params import RobotParams
@@ -21,17 +22,13 @@ from offroad_mpc.sim.summary import summarize
 from offroad_mpc.sim.uncertain_loop import SensedLoop
 
 
-BREAKAWAY_MPS2 = 0.1
-"""Breakaway acceleration of the economic MPC in the uncertain world [m/s^2] (see its docstring)."""
-
-
 def uncertain_controller(scenario: Scenario, scheme: str, true_robot: RobotParams, settings: UncertaintySettings,
                          seed: int) -> SensedLoop:
     """The scheme built for the scenario's (nominal) robot, with online estimation where it plans
     with a model (and ``settings.estimation``), inside the sensed loop."""
     controller: Controller = build_controller(scheme, scenario)
     if hasattr(controller, "breakaway_acceleration_mps2"):
-        controller.breakaway_acceleration_mps2 = BREAKAWAY_MPS2
+        controller.breakaway_acceleration_mps2 = STUCK_BREAKAWAY_MPS2
         # at a map's edge: slow enough to stop within the shortest distance at which a face the
         # sensor can see at all (no steeper than its lowest beam) appears, h / tan(lowest beam).
         # Arriving at rest there instead made climbs whose crest hides what lies beyond too slow

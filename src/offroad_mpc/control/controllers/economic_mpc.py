@@ -40,12 +40,19 @@ gives that current at mid-period speed.
   sensor's view, say).
 * **A planning model that changes while it drives** (:meth:`EconomicMPC.update_planning_model`:
   an online estimate of the robot, a margin below the speed limit): the next step re-plans with it.
-* **Breakaway** (``breakaway_acceleration_mps2``, off unless set; the uncertain world sets it):
+* **Breakaway** (``breakaway_acceleration_mps2``, off unless set, or a robot stuck at rest; the uncertain world sets it):
   creeping to a drop's edge is the energy-optimal approach, and there a plan with a slightly wrong
   model (a map slope 1 deg off is most of the rolling load) holds a current that does not move the
   robot. Below :data:`CREEP_SPEED_MPS` the held current is then at least the one that accelerates
   the planning robot at that rate on the mapped slope (level if it falls), until it reaches
   :data:`RELEASE_SPEED_MPS`.
+* **The command is held for a control period**, which at speed spans several grid steps (3 m/s x
+  20 ms = 6 cm against 2 cm): the best step is planned to the grid node nearest to where the period
+  ends, over that stretch's mean slope, and checked against the feasible speed interval there (a
+  held step that would leave it, riding the speed limit down a drop or arriving at a crest with
+  just enough speed, is replaced by the current that ends it on the boundary; counted as
+  ``tube_corrections``). Planned to the next node only, the corpus's steepest drops were ridden
+  past the limit and then braked by plugging (ditch-1-nominal: 3.007 m/s, 1.47x the optimum).
 * **When the measured state is outside the feasible set** (slower than a climb ahead needs, or
   too fast to keep the speed limit before a drop), the controller relaxes in this order and counts
   each in its summary: (1) the deadline (``lambda`` back to zero), (2) the goal: it accelerates as
@@ -99,6 +106,18 @@ CREEP_SPEED_MPS = 0.02
 
 RELEASE_SPEED_MPS = 0.1
 """... until the robot is this fast (a hysteresis: else it creeps on at the edge of moving)."""
+
+STUCK_PERIODS = 2
+"""A robot at rest (below :data:`STOPPED_MPS`) short of the finish for this many control periods
+while it plans to move on is stuck: it breaks away (:data:`STUCK_BREAKAWAY_MPS2`) even where no
+breakaway is set."""
+
+STUCK_BREAKAWAY_MPS2 = 0.1
+"""Breakaway acceleration of a stuck robot, and the uncertain world's [m/s^2]. The plan's steps
+carry the mean slope of their stretch: creeping to rest at a drop's edge, where the first step's
+mean slope falls but the ground under the wheels is still too gentle to overcome rolling
+resistance, the plan coasts and the robot stays (double-dip-2-m6.5 of the corpus: at rest 11 cm
+before the edge, -0.7 deg under it, -1.4 deg over the step)."""
 
 
 class EconomicMPC(Controller):
@@ -173,9 +192,13 @@ class EconomicMPC(Controller):
         self._map_edge = False
         self._rejected_end: float | None = None
         self._breaking_away = False
+        self._rest_periods = 0
+        self._terrain_now: Terrain | None = None
+        self.breakaways = 0
         self.map_limited_replans = 0
         self.kept_plans = 0
         self.model_updates = 0
+        self.tube_corrections = 0
 
     def engage(self) -> None:
         """Plan afresh from the next measurement (a supervisor hands over to this controller);
@@ -396,6 +419,9 @@ class EconomicMPC(Controller):
                                       measurement, sign=-1.0)
             self.phase = "cross"
         x = measurement.position_m
+        at_rest = abs(measurement.ground_speed_mps) < STOPPED_MPS and x < terrain.finish_m and not self._map_edge
+        self._rest_periods = self._rest_periods + 1 if at_rest else 0
+        self._terrain_now = terrain
         sees_finish = self._window_end >= terrain.finish_m - 1e-9
         moved_on = not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance
         # at rest short of the finish the window does not move: re-plan anyway, so that the deadline
@@ -423,7 +449,7 @@ class EconomicMPC(Controller):
                     self._rejected_end = new[1]
             elif self._plan_from(measurement) is not None:
                 self._rejected_end = None
-        elif sees_finish:
+        elif sees_finish and x < terrain.finish_m:
             # with the finish in view nothing is re-planned; a plan that arrives just in time can
             # still fall behind it (the plant is not the plan's model): the deadline is re-checked
             self._since_check += 1
@@ -470,6 +496,15 @@ class EconomicMPC(Controller):
         if ds < 0.25 * self.planner.dx and same_ground and road.slope_rad[j] == slope:
             j += 1  # a step too short to steer: plan to the next node
             ds = road.position_m[j] - x
+        held = self._held_node(road, x, v, j, peaks, rollings)
+        if held > j:
+            # the command is held for a whole control period, which at speed spans several grid
+            # steps: the step is planned to the node nearest to where the period ends, over that
+            # stretch's mean slope (its elevation change exact), not to the next node
+            ds = road.position_m[held] - x
+            rise = road.elevation_m[held] - np.interp(x, road.position_m, road.elevation_m)
+            slope = math.asin(float(np.clip(rise / ds, -1.0, 1.0)))
+            j = held
         ground = (peaks[step], rollings[step], road.curve_table()[step])
         load, static, grip = self.planner.step_limits(slope, *ground)
         best, control, kind = self.planner.best_control(value, j, slope, ds, v, *ground)
@@ -483,21 +518,133 @@ class EconomicMPC(Controller):
                 braking = tr.current_for_force(self._constants, load, static, self._constants[tr.C_RATIO] * v, -grip)
                 return self._voltage(max(braking, -p.current_limit_A), measurement, load, sign)
             return self._voltage(upper, measurement, load, sign)  # too slow: the strongest acceleration allowed
-        if kind == 1:
-            return float(control)  # the converter's limit held
-        if self.breakaway_acceleration_mps2 is not None and sign > 0:
-            self._breaking_away = v < (RELEASE_SPEED_MPS if self._breaking_away else CREEP_SPEED_MPS)
-            if self._breaking_away:
-                control = max(control, self._breakaway_current(slope, measurement))
-        return self._voltage(control, measurement, load, sign)
+        if kind == 1:  # the converter's limit held: the current it gives at the measured speed
+            held = laws.quasi_static_current_at_voltage_A(float(control), sign * measurement.motor_speed_rad_s,
+                                                          p.armature_resistance_ohm, p.torque_constant_Nm_per_A,
+                                                          p.brush_drop_fraction)
+        else:
+            held = control
+            rate = self._breakaway_rate()
+            if rate is not None and sign > 0:
+                was = self._breaking_away
+                # a stuck robot only needs to move: released at the creep speed, its plan takes over
+                release = RELEASE_SPEED_MPS if self.breakaway_acceleration_mps2 is not None else CREEP_SPEED_MPS
+                self._breaking_away = v < (release if self._breaking_away else CREEP_SPEED_MPS)
+                if self._breaking_away:
+                    self.breakaways += not was
+                    if self.breakaway_acceleration_mps2 is None:
+                        # stuck where the map is right (the plan's step slope is its stretch's mean):
+                        # the slope under the wheels, downhill included
+                        under = float(self._terrain_now.slope_at(x)) if self._terrain_now is not None else slope
+                        breakaway = self._breakaway_current(under, measurement, rate, level_if_falling=False)
+                    else:
+                        breakaway = self._breakaway_current(slope, measurement, rate)
+                    control = held = max(control, breakaway)
+        kept = self._keep_in_tube(value, x, v, held, ground)
+        if kept is not None:
+            self.tube_corrections += 1
+            return self._voltage(kept, measurement, load, sign)
+        return float(control) if kind == 1 else self._voltage(control, measurement, load, sign)
 
-    def _breakaway_current(self, slope: float, measurement: Measurement) -> float:
-        """The current that accelerates the planning robot at ``breakaway_acceleration_mps2`` from
-        where it stands, on the mapped slope or level if that is downhill [A]."""
+    def _held_node(self, road, x: float, v: float, j: int, peaks: np.ndarray, rollings: np.ndarray) -> int:
+        """The node nearest to where a control period from ``(x, v)`` ends, at least ``j``, on one
+        ground from ``x`` (a change of ground ends the stretch at its edge)."""
+        positions = road.position_m
+        reach = x + v * self.period_s
+        k = int(np.searchsorted(positions, reach))
+        if k >= len(positions):
+            k = len(positions) - 1
+        elif k > 0 and reach - positions[k - 1] < positions[k] - reach:
+            k -= 1
+        if k <= j:
+            return j
+        step = max(j - 1, 0)
+        curves = road.curve_table()
+        for i in range(step + 1, k):
+            same = (peaks[i] == peaks[step] and (rollings[i] == rollings[step]
+                                                 or (np.isnan(rollings[i]) and np.isnan(rollings[step])))
+                    and np.array_equal(curves[i], curves[step], equal_nan=True))
+            if not same:
+                return max(i, j)
+        return k
+
+    def _keep_in_tube(self, value: ValueFunction, x: float, v: float, current: float, ground) -> float | None:
+        """The held current that keeps the state inside the plan's feasible speed interval at
+        every grid node the robot passes within one control period (and where the period ends),
+        or None if ``current`` already does.
+
+        The command is held for a whole control period, which at speed spans several grid steps,
+        while the best step is chosen to one node: on the boundary of the feasible set (riding
+        the speed limit down a drop into a kink, arriving at a crest with just enough speed) the
+        held command would carry the robot across it between the nodes. At each node passed, the
+        held current's speed (over that stretch's mean slope) is checked against the feasible
+        interval there; where it leaves it, the current is replaced by the one that ends that
+        stretch on the boundary (the most restrictive one; within the current limit and the
+        traction)."""
+        distance = v * self.period_s
+        road = value.road
+        positions = road.position_m
+        if distance < 0.5 * self.planner.dx:
+            return None  # within one step to the next node: the step itself is the check
+        reach = x + distance
+        first = int(np.searchsorted(positions, x + 1e-9))
+        last = int(np.searchsorted(positions, reach))
+        if first >= len(positions):
+            return None
+        ends = list(positions[first:min(last, len(positions) - 1) + 1])
+        if reach < positions[-1] and reach not in ends:
+            ends.append(reach)
+        c = self._constants
+        w = c[tr.C_RATIO] * v
+        elevation = road.elevation_m
+        start = np.interp(x, positions, elevation)
+        lowest, highest = -np.inf, np.inf
+        for end in ends:
+            stretch = end - x
+            if stretch <= 1e-9:
+                continue
+            slope = math.asin(float(np.clip((np.interp(end, positions, elevation) - start) / stretch, -1.0, 1.0)))
+            load = tr.load_torque(c, slope, float(ground[1]))
+            low = float(np.interp(end, positions, value.low_speed))
+            high = float(np.interp(end, positions, value.high_speed))
+            if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+                continue
+            after = tr.transition(c, load, stretch, v, current)[0]
+            after = 0.0 if np.isnan(after) else after  # it would stop within the stretch
+            if after > high + 1e-6:
+                highest = min(highest, tr.current_for_end_speed(c, load, stretch, w, c[tr.C_RATIO] * high))
+            elif after < low - 1e-6:
+                lowest = max(lowest, tr.current_for_end_speed(c, load, stretch, w, c[tr.C_RATIO] * low))
+        if not (np.isfinite(highest) or np.isfinite(lowest)):
+            return None
+        kept = highest if np.isfinite(highest) else lowest  # keeping the limit comes first
+        load, static, grip = self.planner.step_limits(float(road.slope_rad[max(first - 1, 0)]), *ground)
+        limit = self.params.current_limit_A
+        lower, upper = -limit, limit
+        if np.isfinite(grip):
+            lower = max(lower, tr.current_for_force(c, load, static, w, -grip))
+            upper = min(upper, tr.current_for_force(c, load, static, w, grip))
+        return float(np.clip(kept, lower, upper)) if np.isfinite(kept) else None
+
+    def _breakaway_rate(self) -> float | None:
+        """The breakaway acceleration in force now [m/s^2]: the one set, else (a robot at rest for
+        :data:`STUCK_PERIODS` periods where its plan moves on) :data:`STUCK_BREAKAWAY_MPS2` until it
+        is released, else None."""
+        if self.breakaway_acceleration_mps2 is not None:
+            return self.breakaway_acceleration_mps2
+        if self._breaking_away or self._rest_periods >= STUCK_PERIODS:
+            return STUCK_BREAKAWAY_MPS2
+        return None
+
+    def _breakaway_current(self, slope: float, measurement: Measurement, rate: float,
+                           level_if_falling: bool = True) -> float:
+        """The current that accelerates the planning robot at ``rate`` [m/s^2] from where it
+        stands, on ``slope`` (the mapped slope; ``level_if_falling``: level where that is downhill,
+        a map's slope may be wrong by more than a gentle fall) [A]."""
         p = self.params
-        torque = (tr.load_torque(self._constants, max(slope, 0.0))
+        torque = (tr.load_torque(self._constants, max(slope, 0.0) if level_if_falling else slope)
                   + p.damping_Nm_s_per_rad * measurement.motor_speed_rad_s
-                  + p.effective_inertia_kg_m2 * p.motor_speed_rad_s(self.breakaway_acceleration_mps2))
+                  + p.effective_inertia_kg_m2 * p.motor_speed_rad_s(rate))
         return min(torque / p.torque_constant_Nm_per_A, p.current_limit_A)
 
     def _voltage(self, current: float, measurement: Measurement, load: float, sign: float = 1.0) -> float:
@@ -536,6 +683,8 @@ class EconomicMPC(Controller):
             "map_limited_replans": self.map_limited_replans,
             "kept_plans": self.kept_plans,
             "model_updates": self.model_updates,
+            "tube_corrections": self.tube_corrections,
+            "breakaways": self.breakaways,
             "planned_speed_margin_mps": self.speed_margin,
             "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
             "replan_time_max_ms": float(np.max(self.replan_times) * 1e3) if self.replan_times else None,

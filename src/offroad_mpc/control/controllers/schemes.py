@@ -101,7 +101,7 @@ class EconomicMPCSettings(_Settings):
 
     horizon_s: float = Field(10.0, gt=0, le=3600, description="preview distance = horizon x rated speed")
     objective: Literal["energy", "energy_drawn"] = "energy_drawn"
-    speed_margin_mps: float = Field(0.02, ge=0, le=1, description="planned below simulation.speed_limit_mps by this")
+    speed_margin_mps: float = Field(0.005, ge=0, le=1, description="planned below simulation.speed_limit_mps by this")
     replan_distance_m: float = Field(0.25, gt=0, le=1e4, description="re-plan when the window's end has moved this far")
 
 

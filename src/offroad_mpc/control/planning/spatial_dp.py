@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable, Literal
 
 import numpy as np
@@ -107,6 +108,11 @@ class Road:
     @property
     def steps_m(self) -> np.ndarray:
         return np.diff(self.position_m)
+
+    @cached_property
+    def elevation_m(self) -> np.ndarray:
+        """Elevation at the nodes, relative to the first, from the steps' slopes [m]."""
+        return np.concatenate([[0.0], np.cumsum(self.steps_m * np.sin(self.slope_rad))])
 
     def grounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(peak_friction, rolling_resistance)`` per step, the defaults filled in."""
