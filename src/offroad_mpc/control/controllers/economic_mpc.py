@@ -578,9 +578,12 @@ class EconomicMPC(Controller):
         the speed limit down a drop into a kink, arriving at a crest with just enough speed) the
         held command would carry the robot across it between the nodes. At each node passed, the
         held current's speed (over that stretch's mean slope) is checked against the feasible
-        interval there; where it leaves it, the current is replaced by the one that ends that
-        stretch on the boundary (the most restrictive one; within the current limit and the
-        traction)."""
+        interval there; where it leaves it (above: by more than the planning margin below the speed
+        limit, i.e. where it would break the limit itself: a plan a hair over its own boundary is
+        not braked harder for nothing, which on a drop that needs plugging costs energy drawn:
+        ditch-1-m8 of the corpus 1.065x the optimum checked against the planning limit, 1.016x
+        against the limit), the current is replaced by the one that ends that stretch
+        on the boundary (the most restrictive one; within the current limit and the traction)."""
         distance = v * self.period_s
         road = value.road
         positions = road.position_m
@@ -611,7 +614,7 @@ class EconomicMPC(Controller):
                 continue
             after = tr.transition(c, load, stretch, v, current)[0]
             after = 0.0 if np.isnan(after) else after  # it would stop within the stretch
-            if after > high + 1e-6:
+            if after > high + self.speed_margin + 1e-6:
                 highest = min(highest, tr.current_for_end_speed(c, load, stretch, w, c[tr.C_RATIO] * high))
             elif after < low - 1e-6:
                 lowest = max(lowest, tr.current_for_end_speed(c, load, stretch, w, c[tr.C_RATIO] * low))
