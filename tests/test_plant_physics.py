@@ -220,3 +220,41 @@ def test_quasi_static_current_at_voltage_inverts_the_quasi_static_voltage(params
     assert current == pytest.approx(expected, abs=1e-12)
     if abs(current) > 0.5:  # outside the brush band the quasi-static voltage of that current is the voltage again
         assert laws.quasi_static_voltage_V(current, speed, r, k, beta, p.brush_current_band_A) == pytest.approx(voltage, rel=1e-9)
+
+
+def test_a_sub_step_outside_the_bands_has_exact_energies():
+    # against scipy: the affine solution by expm of the augmented matrix and each power by quad
+    from scipy.integrate import quad
+    from scipy.linalg import expm
+
+    from offroad_mpc.physics.log_layout import ENERGY_TERMS
+
+    params = RobotParams(mass_kg=2.0, armature_inductance_H=7e-4, armature_resistance_ohm=0.86,
+                         torque_constant_Nm_per_A=0.019)
+    plant = Plant(params, Terrain.from_segments([(5.0, -20.0)]))
+    state = np.array([1.0, 40.0, 2.0, 0.0])
+    log = plant.new_log(2)
+    energies = np.zeros(len(ENERGY_TERMS))
+    plant.advance(state.copy(), 0.0, Converter.VOLTAGE, 3.0, 1, log, 1, energies)
+    # the remainder on the slope outside the bands: (w, I) affine with n = (-T_mech / J, V_net / L)
+    a = plant.linear_matrix()[1:, 1:]
+    torque = float(plant.load_torque(math.radians(-20.0), 40.0))
+    net = laws.net_armature_voltage_V(3.0, 2.0, params.brush_drop_fraction, params.brush_current_band_A)
+    augmented = np.zeros((3, 3))
+    augmented[:2, :2] = a
+    augmented[:2, 2] = [-torque / params.effective_inertia_kg_m2, net / params.armature_inductance_H]
+    h = plant.step_s
+
+    def y(t):
+        return (expm(augmented * t) @ np.array([40.0, 2.0, 1.0]))[:2]
+
+    def integral(f):
+        return quad(lambda t: f(*y(t)), 0.0, h, epsabs=0.0, epsrel=1e-12)[0]
+
+    assert log[1, 3] == pytest.approx(y(h)[1], rel=1e-12)  # the ETD2RK state is the exact solution
+    assert energies[0] == pytest.approx(integral(lambda w, i: 3.0 * i), rel=1e-10)
+    assert energies[2] == pytest.approx(integral(lambda w, i: params.armature_resistance_ohm * i * i), rel=1e-10)
+    assert energies[4] == pytest.approx(integral(lambda w, i: params.damping_Nm_s_per_rad * w * w), rel=1e-10)
+    ratio = params.wheel_radius_m / params.gear_ratio
+    grade = laws.grade_force_N(params.weight_N / params.motor_count, math.sin(math.radians(-20.0)))
+    assert energies[7] == pytest.approx(integral(lambda w, i: grade * ratio * w), rel=1e-10)
