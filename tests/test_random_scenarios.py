@@ -2,8 +2,7 @@
 energy ledger closes to 1e-6, and every summary flag agrees with the numbers it summarises.
 
 The default suite draws 20 scenarios, each with one scheme drawn from the quick ones; the slow
-suite draws 200 scenarios, each run with every scheme and the optimum. The ledger bound does not
-hold for every valid robot yet: that test is an expected failure, with the case that breaks it.
+suite draws 200 scenarios, each run with every scheme and the optimum.
 """
 
 from __future__ import annotations
@@ -75,11 +74,6 @@ def test_a_random_scenario_gives_a_consistent_record(scenario, scheme):
     check_record(run_scheme(scenario, scheme).summary.to_record(), scenario.simulation, simulated=True)
 
 
-@pytest.mark.xfail(strict=True, reason="the ledger's 1e-6 holds for the default robot, not for every valid one: a "
-                   "2 kg robot whose tuned PID chatters between the converter limits leaves 2e-4, from the sub-steps "
-                   "where its current crosses the brush band (the remainder's kink); the energies elsewhere are exact. "
-                   "Band steps (a sub-step that touches a band redone in 64) close it to 6e-7 but move the pinned "
-                   "default run and cost 1.4-2.8x")
 @settings(max_examples=20, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario=scenarios(), scheme=st.sampled_from(QUICK))
 def test_a_random_scenario_closes_its_energy_ledger(scenario, scheme):

@@ -335,6 +335,79 @@ def refined_step(
     return x, w, current, nano_used
 
 
+BAND_TOLERANCE = 1e-3
+"""A sub-step in a band is redone in band steps when the energy of its ETD2RK correction (the
+embedded error estimate) exceeds this fraction of the energy that flows in the sub-step."""
+
+
+@njit(cache=True)
+def band_step_needed(p, phi0, phi1, h, x, w, current, voltage, n_w, w_end, current_end) -> bool:
+    """Whether a sub-step that touches the current or the speed band needs band steps: it crosses
+    a band's edge (the remainder has a kink there), or the ETD2RK correction over the ETD1
+    predictor (the standard embedded estimate of the ETD1 error, of order ``h^2``) carries more
+    energy, ``|J_eff w dw| + |L I dI|``, than :data:`BAND_TOLERANCE` of the sub-step's flow
+    ``(|V I| + R I^2 + b w^2) h``. A robot at rest or holding still inside the speed band sits at a
+    fixed point, which every ETD method integrates exactly: no band steps there."""
+    speed_band = p[P_VEPS] / p[P_R_OVER_I]
+    if band_zone(current, p[P_IBAND]) != band_zone(current_end, p[P_IBAND]):
+        return True
+    if band_zone(w, speed_band) != band_zone(w_end, speed_band):
+        return True
+    n_i = laws.net_armature_voltage_V(voltage, current, p[P_BRUSH], p[P_IBAND]) / p[P_L]
+    predictor_w = phi0[1, 0] * x + phi0[1, 1] * w + phi0[1, 2] * current + phi1[1, 1] * n_w + phi1[1, 2] * n_i
+    predictor_i = phi0[2, 0] * x + phi0[2, 1] * w + phi0[2, 2] * current + phi1[2, 1] * n_w + phi1[2, 2] * n_i
+    correction = abs(p[P_J] * w_end * (w_end - predictor_w)) + abs(p[P_L] * current_end * (current_end - predictor_i))
+    flow = (abs(voltage * current) + p[P_R] * current * current + p[P_B] * w * w) * h
+    return correction > BAND_TOLERANCE * flow
+
+
+@njit(cache=True)
+def band_step(
+    h, count, props, spread, fine_count, fine_props, fine_spread, p, edges, sines, cosines, time_indexed,
+    t, x, w, current, voltage, energies, p_start, p_mid, p_end, trial,
+):
+    """A sub-step that starts, ends or passes inside the brush current band or the rolling speed
+    band, in ``count`` band steps of ``h`` (:func:`offroad_mpc.physics.plant.band_substeps`): inside
+    a band the regularised sign is linear with a slope the explicit remainder must resolve. A band
+    step that crosses a band's edge (the remainder's slope jumps there) is redone in ``fine_count``
+    steps of the refinement micro-step (``fine_props``, ``fine_spread``). Returns the state."""
+    speed_band = p[P_VEPS] / p[P_R_OVER_I]
+    for m in range(count):
+        tm = t + m * h
+        cm = p[P_VNOM] * tm if time_indexed else x
+        nw0, _, _ = nonlinear(p, edges, sines, cosines, cm, w, current, 0.0)
+        for j in range(N_ENERGIES):
+            trial[j] = energies[j]
+        nx, nw, ni, _ = etd_step(
+            h, props[0], props[1], props[2], props[3], props[4], spread, p, edges, sines, cosines,
+            time_indexed, tm, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
+        )
+        fine = fine_count > 1 and (band_zone(current, p[P_IBAND]) != band_zone(ni, p[P_IBAND])
+                                   or band_zone(w, speed_band) != band_zone(nw, speed_band))
+        if fine:  # the step crosses a band's edge, where the remainder has a kink: resolve it
+            hf = h / fine_count
+            for q in range(fine_count):
+                tq = tm + q * hf
+                cq = p[P_VNOM] * tq if time_indexed else x
+                qw0, _, _ = nonlinear(p, edges, sines, cosines, cq, w, current, 0.0)
+                x, w, current, _ = etd_step(
+                    hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4], fine_spread,
+                    p, edges, sines, cosines, time_indexed, tq, x, w, current, voltage, qw0,
+                    energies, p_start, p_mid, p_end,
+                )
+        else:
+            for j in range(N_ENERGIES):
+                energies[j] = trial[j]
+            x, w, current = nx, nw, ni
+    return x, w, current
+
+
+@njit(cache=True)
+def band_zone(value: float, band: float) -> int:
+    """-1 below the band, 0 inside it, +1 above it."""
+    return -1 if value <= -band else (1 if value >= band else 0)
+
+
 @njit(cache=True)
 def limited(command: float, limit: float) -> tuple:
     """``(command within +-limit, at the limit)``: a command within :data:`SATURATION_TOLERANCE` of
@@ -360,14 +433,16 @@ def converter_output(p, effective: float, current: float) -> tuple:
 
 @njit(cache=True)
 def advance(
-    state, t0, n_sub, h, props, fine_props, nano_props, spreads,
+    state, t0, n_sub, h, props, fine_props, nano_props, band_props, band_count, spreads,
     p, edges, sines, cosines, time_indexed, mode, command, log, row, energies,
 ):
     """Integrate ``n_sub`` sub-steps of length ``h`` with the converter command held.
 
     ``props`` and ``fine_props`` stack (exp(hA), h phi1, h phi2, exp(hA/2), h/2 phi1(hA/2)) for the
-    sub-step and for the refinement micro-step; ``spreads`` the second-moment propagators of
-    :func:`exact_energies` for the sub-, micro- and nano-step. ``state`` (x, w, I) and ``energies`` (cumulative,
+    sub-step and for the refinement micro-step, ``band_props`` for the band step (a sub-step that
+    touches the current or the speed band is redone in ``band_count`` of them, :func:`band_step`);
+    ``spreads`` the second-moment propagators of :func:`exact_energies` for the sub-, micro-,
+    nano- and band step. ``state`` (x, w, I) and ``energies`` (cumulative,
     one motor) are updated in place; one log row per sub-step is written from ``row`` on (the
     state at the end of the sub-step). Returns the time spent at a converter limit [s].
     """
@@ -404,7 +479,15 @@ def advance(
             h, props[0], props[1], props[2], props[3], props[4], spreads[0], p, edges, sines, cosines,
             time_indexed, t, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
         )
-        if segment_of(edges, coordinate_a) != segment_of(edges, coordinate):
+        if segment_of(edges, coordinate_a) == segment_of(edges, coordinate) and band_count > 1 and (
+                not constant_remainder(p, w, current, nw, ni)) and band_step_needed(
+                    p, phi0, phi1, h, x, w, current, voltage, nw0, nw, ni):
+            x, w, current = band_step(
+                h / band_count, band_count, band_props, spreads[3], REFINE // band_count, fine_props, spreads[1],
+                p, edges, sines, cosines, time_indexed, t, x, w, current, voltage, energies, p_start, p_mid, p_end,
+                trial,
+            )
+        elif segment_of(edges, coordinate_a) != segment_of(edges, coordinate):
             x, w, current, nano_used = refined_step(
                 h, fine_props, nano_props, spreads, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
                 energies, p_start, p_mid, p_end, trial, nano_budget,

@@ -70,6 +70,41 @@ def integration_step_s(params: RobotParams, requested_s: float = DEFAULT_STEP_S)
     return step
 
 
+BAND_RESOLUTION = 64
+"""Band steps per band time constant (:func:`band_substeps`)."""
+
+
+def band_time_constants(params: RobotParams, terrain: Terrain) -> tuple[float, float]:
+    """``(current band, speed band)`` time constants of the rigid plant [s].
+
+    Inside the brush current band the brush drop ``beta |V| I / I_band`` is a resistance ``beta
+    V_lim / I_band`` at the converter limit: ``tau_I = L I_band / (beta V_lim)``. Inside the rolling
+    speed band the load torque is linear in the speed: the rolling resistance ``f G r^2 / (n i^2
+    v_eps)`` and the gearbox factor's blend, ``(r/i)^2 |F_static| (1/eta - 1) / v_eps`` with the
+    steepest static force of the road: ``tau_v = J_eff / (their sum)``.
+    """
+    p = params
+    brush = p.brush_drop_fraction * p.voltage_limit_V / p.brush_current_band_A
+    tau_current = math.inf if brush == 0.0 else p.armature_inductance_H / brush
+    steepest = float(np.max(np.abs(np.sin(terrain.slopes_rad)))) if len(terrain.slopes_rad) else 0.0
+    static = p.weight_N / p.motor_count * (p.rolling_resistance + steepest)
+    ratio = (p.wheel_radius_m / p.gear_ratio) ** 2 / p.rolling_speed_band_mps
+    stiffness = ratio * (p.rolling_resistance * p.weight_N / p.motor_count / p.gearbox_efficiency
+                         + static * (1.0 / p.gearbox_efficiency - 1.0))
+    tau_speed = math.inf if stiffness == 0.0 else p.effective_inertia_kg_m2 / stiffness
+    return tau_current, tau_speed
+
+
+def band_substeps(params: RobotParams, terrain: Terrain, step_s: float) -> int:
+    """Band steps per sub-step: the smallest power of two that makes a band step at most the
+    shortest band time constant over :data:`BAND_RESOLUTION`."""
+    shortest = min(band_time_constants(params, terrain))
+    count = 1
+    while step_s / count > shortest / BAND_RESOLUTION:
+        count *= 2
+    return count
+
+
 class Converter(str, Enum):
     """Which quantity the power converter imposes on the armature."""
 
@@ -136,7 +171,9 @@ class Plant:
             self._props = self._propagator_stack(self.step_s)
             self._fine_props = self._propagator_stack(self.step_s / integrator.REFINE)
             self._nano_props = self._propagator_stack(self.step_s / integrator.REFINE**2)
-            steps = [self.step_s / integrator.REFINE**level for level in range(3)]
+            self.band_count = band_substeps(params, terrain, self.step_s)
+            self._band_props = self._propagator_stack(self.step_s / self.band_count)
+            steps = [self.step_s / integrator.REFINE**level for level in range(3)] + [self.step_s / self.band_count]
             self._spreads = np.ascontiguousarray(np.stack([self.second_moment_propagator(h) for h in steps]))
 
     # ------------------------------------------------------------------ model
@@ -268,7 +305,7 @@ class Plant:
             )
         saturated = integrator.advance(
             state, float(time_s), int(substeps), self.step_s,
-            self._props, self._fine_props, self._nano_props, self._spreads,
+            self._props, self._fine_props, self._nano_props, self._band_props, self.band_count, self._spreads,
             self._p, self._edges, self._sines, self._cosines, self.time_indexed,
             mode, float(command), log, int(row), energies,
         )
