@@ -172,3 +172,37 @@ def test_the_1km_route_economic_mpc_and_supervisory_against_the_optimum():
     assert all(row["crossed"] for row in alone.sections)
     assert supervised_run.trajectory.compute_s <= 0.3 * alone_run.trajectory.compute_s
     assert supervised.energy_drawn_to_cross_J <= 1.02 * alone.energy_drawn_to_cross_J
+
+
+def test_economic_mpc_replans_on_events_near_features_as_before(short_scenario):
+    """Re-planning on events: on benign road the stored plan is followed until its look-ahead runs
+    short (or the robot leaves its tube); a feature or the finish in view re-plans as before. The
+    crossing keeps the limit and draws no more than 0.5 % over the plan re-made every 0.25 m."""
+    every = short_scenario.with_changes(schemes={**short_scenario.schemes, "economic_mpc": {
+        **short_scenario.schemes["economic_mpc"], "lookahead_min_m": None}})
+    events = short_scenario.with_changes(schemes={**short_scenario.schemes, "economic_mpc": {
+        **short_scenario.schemes["economic_mpc"], "lookahead_min_m": 1.0}})
+    before, after = run_scheme(every, "economic_mpc").summary, run_scheme(events, "economic_mpc").summary
+    assert before.crossed and after.crossed and after.practicable
+    assert all(row["crossed"] for row in after.sections)
+    settings = after.controller
+    assert settings["lookahead_replans"] > 0
+    assert settings["replans"] < 0.8 * before.controller["replans"]
+    assert after.energy_drawn_to_cross_J <= 1.005 * before.energy_drawn_to_cross_J
+
+
+def test_cached_step_rows_give_the_planners_own_control(params):
+    """The economic MPC's per-step ground rows and loads (kept per value function) are the ones the
+    planner computes from the step's slope and ground: the same control, bit for bit."""
+    terrain = route_terrain("iso-c-ditches", 30.0, seed=2)
+    planner = SpatialPlanner(params, "energy_drawn", 2.95, 0.05, 0.04)
+    road = Road.of(terrain, 4.0, 8.7, planner.dx)
+    value = planner.values(road)
+    rolling, rows = planner.ground_rows(road)
+    peaks, _ = road.grounds()
+    for j in range(1, len(road.slope_rad), 7):
+        step = j - 1
+        load = planner.step_limits(road.slope_rad[step], peaks[step], rolling[step])[0]
+        for speed in (0.3, 1.6, 2.4):
+            assert planner.best_control_on(value, j, load, rows[step], 0.03, speed) == planner.best_control(
+                value, j, road.slope_rad[step], 0.03, speed, peaks[step], rolling[step])

@@ -16,11 +16,25 @@ gives that current at mid-period speed.
   from further away is that of the cap plus a cruise cost per metre, the same for every speed
   (the plan from any speed has settled to the cruise speed well within the cap), so the cost of
   a re-plan is bounded by the window, not by the route. It is kept per time multiplier.
-* **Re-planning**: the cost-to-go is recomputed from the robot's grid position when the window's
-  end has moved by ``replan_distance_m`` (or the map changed), and every period while the robot is
-  at rest short of the finish (so that the deadline is checked there); with the finish in view it
-  does not change, and every control period is one minimisation from the measured state.
-  :meth:`EconomicMPC.engage` makes it plan afresh (a supervisor handing over to it).
+* **Re-planning on events**: between re-plans every control period is one minimisation from the
+  measured state on the stored cost-to-go (the plan is followed, with feedback). The cost-to-go
+  is recomputed from the robot's grid position
+
+  - while a *feature* (a stretch steeper than ``feature_slope_deg``,
+    :func:`offroad_mpc.core.routes.find_features`) or the finish lies within the preview distance
+    ahead: whenever the window's end could move by ``replan_distance_m``;
+  - elsewhere (benign road ahead, ``lookahead_min_m`` set): when the stored window's look-ahead
+    (its end minus the robot's position) falls below ``lookahead_min_m``, or, once the window
+    could move by ``replan_distance_m``, when the measured speed is more than ``tube_mps`` off the
+    speed planned at that position from the state of the last re-plan (the robot has left the
+    plan's tube; this is also what re-checks the deadline there);
+  - whenever the map changes (a new map published, a new planning model), and every period while
+    the robot is at rest short of the finish (so that the deadline is checked there).
+
+  With ``lookahead_min_m`` None it re-plans whenever the window's end could move by
+  ``replan_distance_m`` everywhere (the rule before events). With the finish in view the
+  cost-to-go does not change. :meth:`EconomicMPC.engage` makes it plan afresh (a supervisor
+  handing over to it).
 * **The deadline** (finish within the metrics window) is met by the multiplier ``lambda`` on time,
   found by bisection when the plan from the measured state would arrive late.
 * **When the road it sees cannot be crossed from rest at the start**, it tries a run-up backwards
@@ -63,11 +77,13 @@ import numpy as np
 from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.control.planning import transitions as tr
 from offroad_mpc.control.planning.spatial_dp import (
-    DEFAULT_TRACTION_MARGIN, RUN_UPS_M, Objective, Road, SpatialPlanner, ValueFunction, least_multiplier, plan_legs,
+    DEFAULT_TRACTION_MARGIN, RUN_UPS_M, Objective, PlannedSteps, Road, SpatialPlanner, ValueFunction, least_multiplier,
+    plan_legs,
 )
 from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.grounds import Ground
 from offroad_mpc.core.params import RobotParams
+from offroad_mpc.core.routes import FEATURE_MERGE_M, FEATURE_SLOPE_DEG, find_features
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.physics import laws
 from offroad_mpc.physics.plant import Converter
@@ -122,6 +138,9 @@ class EconomicMPC(Controller):
         replan_distance_m: float,
         name: str | None = None,
         traction_margin: float = DEFAULT_TRACTION_MARGIN,
+        lookahead_min_m: float | None = None,
+        tube_mps: float = 0.1,
+        feature_slope_deg: float = FEATURE_SLOPE_DEG,
     ) -> None:
         if not (np.isfinite(horizon_s) and horizon_s > 0):
             raise InputError(f"economic_mpc.horizon_s = {horizon_s!r} is invalid (allowed range > 0 s)")
@@ -135,6 +154,14 @@ class EconomicMPC(Controller):
         self.speed_limit = float(speed_limit_mps)
         self.window_s = float(window_s)
         self.replan_distance = float(replan_distance_m)
+        if lookahead_min_m is not None and not 0 <= lookahead_min_m <= self.preview_distance_m:
+            raise InputError(f"economic_mpc.lookahead_min_m = {lookahead_min_m!r} is invalid "
+                             f"(allowed range [0, {self.preview_distance_m:g}] m, the preview distance, or none)")
+        if not (np.isfinite(tube_mps) and tube_mps > 0):
+            raise InputError(f"economic_mpc.tube_mps = {tube_mps!r} is invalid (allowed range > 0 m/s)")
+        self.lookahead_min = None if lookahead_min_m is None else float(lookahead_min_m)
+        self.tube_mps = float(tube_mps)
+        self.feature_slope_deg = float(feature_slope_deg)
         self.speed_margin = float(speed_margin_mps)
         self.dv_mps = float(dv_mps)
         self.model_version = 0
@@ -176,6 +203,11 @@ class EconomicMPC(Controller):
         self.map_limited_replans = 0
         self.kept_plans = 0
         self.model_updates = 0
+        self.tube_replans = 0
+        self.lookahead_replans = 0
+        self._tube: PlannedSteps | None = None
+        self._features: tuple[Terrain, list[tuple[float, float]]] | None = None
+        self._steps: tuple[ValueFunction, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def engage(self) -> None:
         """Plan afresh from the next measurement (a supervisor hands over to this controller);
@@ -387,6 +419,7 @@ class EconomicMPC(Controller):
         if self._value is None:
             self._road_key = key
             self._start(measurement, preview, terrain)
+            self._set_tube(measurement)
         if self.phase == "hold":
             return self._hold(measurement, terrain)
         if self.phase == "run_up":
@@ -398,6 +431,14 @@ class EconomicMPC(Controller):
         x = measurement.position_m
         sees_finish = self._window_end >= terrain.finish_m - 1e-9
         moved_on = not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance
+        if moved_on and self.lookahead_min is not None and not self._feature_in_view(terrain, x):
+            # benign road ahead: the stored plan is followed until its look-ahead runs short or the
+            # robot leaves its tube
+            short = x + self.lookahead_min >= self._window_end
+            off_tube = not short and self._off_tube(x, measurement.ground_speed_mps)
+            moved_on = short or off_tube
+            self.lookahead_replans += short
+            self.tube_replans += off_tube
         # at rest short of the finish the window does not move: re-plan anyway, so that the deadline
         # is checked (a plan that creeps to rest where time is free would otherwise stay there); at
         # the edge of a partial map the map's own rule below decides
@@ -423,6 +464,7 @@ class EconomicMPC(Controller):
                     self._rejected_end = new[1]
             elif self._plan_from(measurement) is not None:
                 self._rejected_end = None
+            self._set_tube(measurement)
         elif sees_finish:
             # with the finish in view nothing is re-planned; a plan that arrives just in time can
             # still fall behind it (the plant is not the plan's model): the deadline is re-checked
@@ -439,6 +481,36 @@ class EconomicMPC(Controller):
                              f"x = {x:.2f} m (what lies beyond is unseen): stops")
             return self._hold(measurement, terrain)
         return self._command(self._value, x, max(measurement.ground_speed_mps, 0.0), measurement)
+
+    def _feature_in_view(self, terrain: Terrain, x: float) -> bool:
+        """Whether a feature (or the finish) lies within the preview distance ahead of ``x``."""
+        if self._features is None or self._features[0] is not terrain:
+            self._features = (terrain, find_features(terrain, self.feature_slope_deg, FEATURE_MERGE_M))
+        ahead = x + self.preview_distance_m
+        return ahead >= terrain.finish_m or any(start <= ahead and end >= x for start, end in self._features[1])
+
+    def _set_tube(self, measurement: Measurement) -> None:
+        """Keep the plan from the measured state (the tube the robot is expected to stay in)."""
+        if self.lookahead_min is not None and self._value is not None and self.phase == "cross":
+            self._tube = self._plan_from(measurement)
+
+    def _off_tube(self, x: float, speed_mps: float) -> bool:
+        """Whether the measured speed is more than ``tube_mps`` off the plan's at ``x`` (or there is no plan)."""
+        plan = self._tube
+        if plan is None or not plan.road.position_m[0] <= x <= plan.road.position_m[-1]:
+            return True
+        return abs(float(np.interp(x, plan.road.position_m, plan.speed_mps)) - speed_mps) > self.tube_mps
+
+    def _step_terms(self, value: ValueFunction) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per step of ``value``'s road: peak friction, rolling resistance, the planner's ground rows
+        and shaft load torques (kept per value function: every control step reads them)."""
+        if self._steps is None or self._steps[0] is not value:
+            road = value.road
+            peaks, _ = road.grounds()
+            rolling, rows = self.planner.ground_rows(road)
+            loads = np.array([tr.load_torque(self._constants, float(a), float(f)) for a, f in zip(road.slope_rad, rolling)])
+            self._steps = (value, peaks, rolling, rows, loads)
+        return self._steps[1:]
 
     def _hold(self, measurement: Measurement, terrain: Terrain) -> float:
         """Bring the robot to rest and keep it there (the road ahead cannot be crossed)."""
@@ -458,7 +530,7 @@ class EconomicMPC(Controller):
         road = value.road
         p = self.params
         j = int(np.searchsorted(road.position_m, x + 1e-9))
-        peaks, rollings = road.grounds()
+        peaks, rollings, rows, loads = self._step_terms(value)
         if j >= len(road.position_m):  # beyond the road's end: coast
             load = self.planner.step_limits(0.0, peaks[-1], rollings[-1])[0]
             return self._voltage(0.0, measurement, load, sign)
@@ -470,9 +542,8 @@ class EconomicMPC(Controller):
         if ds < 0.25 * self.planner.dx and same_ground and road.slope_rad[j] == slope:
             j += 1  # a step too short to steer: plan to the next node
             ds = road.position_m[j] - x
-        ground = (peaks[step], rollings[step], road.curve_table()[step])
-        load, static, grip = self.planner.step_limits(slope, *ground)
-        best, control, kind = self.planner.best_control(value, j, slope, ds, v, *ground)
+        load, static, grip = loads[step], rows[step, tr.G_STATIC], rows[step, tr.G_GRIP]
+        best, control, kind = self.planner.best_control_on(value, j, load, rows[step], ds, v)
         if not np.isfinite(best):
             self.infeasible_steps += 1
             lower, upper = tr.current_bounds(self._constants, load, ds, v, self.planner.speed_limit, static, grip)
@@ -536,6 +607,10 @@ class EconomicMPC(Controller):
             "map_limited_replans": self.map_limited_replans,
             "kept_plans": self.kept_plans,
             "model_updates": self.model_updates,
+            "lookahead_min_m": self.lookahead_min,
+            "tube_mps": self.tube_mps,
+            "lookahead_replans": self.lookahead_replans,
+            "tube_replans": self.tube_replans,
             "planned_speed_margin_mps": self.speed_margin,
             "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
             "replan_time_max_ms": float(np.max(self.replan_times) * 1e3) if self.replan_times else None,

@@ -102,7 +102,12 @@ class EconomicMPCSettings(_Settings):
     horizon_s: float = Field(10.0, gt=0, le=3600, description="preview distance = horizon x rated speed")
     objective: Literal["energy", "energy_drawn"] = "energy_drawn"
     speed_margin_mps: float = Field(0.02, ge=0, le=1, description="planned below simulation.speed_limit_mps by this")
-    replan_distance_m: float = Field(0.25, gt=0, le=1e4, description="re-plan when the window's end has moved this far")
+    replan_distance_m: float = Field(0.25, gt=0, le=1e4, description="re-plan when the window's end has moved this far "
+                                     "(with a feature or the finish in view; everywhere if lookahead_min_m is none)")
+    lookahead_min_m: float | None = Field(1.0, ge=0, le=1e4, description="benign road ahead: re-plan when the "
+                                          "window's look-ahead falls below this (none: as near features)")
+    tube_mps: float = Field(0.1, gt=0, le=10, description="benign road ahead: re-plan when the measured speed is "
+                            "this far off the plan")
 
 
 class SupervisorySettings(_Settings):
@@ -234,7 +239,8 @@ def _economic_mpc(scenario: Scenario, s: EconomicMPCSettings) -> Controller:
     return EconomicMPC(scenario.robot, s.horizon_s, s.objective, sim.speed_limit_mps, period_s=sim.control_period_s,
                        dx_m=scenario.planning.dx_m, dv_mps=scenario.planning.dv_mps,
                        traction_margin=scenario.planning.traction_margin,
-                       speed_margin_mps=s.speed_margin_mps, window_s=sim.window, replan_distance_m=s.replan_distance_m)
+                       speed_margin_mps=s.speed_margin_mps, window_s=sim.window, replan_distance_m=s.replan_distance_m,
+                       lookahead_min_m=s.lookahead_min_m, tube_mps=s.tube_mps)
 
 
 def _schedule_file(scenario: Scenario, s: ScheduleSettings) -> Path:

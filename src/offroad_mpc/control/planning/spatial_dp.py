@@ -222,6 +222,9 @@ def _total(c, load, step, ds, v_a, current, drawn_only, multiplier, nxt, speeds,
 
 NODE_LANDING = True
 
+GROUND_ROWS_KEPT = 8
+"""Roads whose step ground rows a planner keeps (:meth:`SpatialPlanner.ground_rows`)."""
+
 SPEED_TOLERANCE = 1e-7
 """Speeds this close to a feasibility boundary count as on it [m/s] (a plan that brakes to rest
 lands on zero up to rounding)."""
@@ -530,17 +533,34 @@ class SpatialPlanner:
         self.controls = int(controls)
         self.refinements = int(refinements)
         self._constants = tr.robot_constants(params)
+        self._ground_rows: dict[int, tuple[Road, tuple[np.ndarray, np.ndarray]]] = {}
 
     @property
     def drawn_only(self) -> bool:
         return self.objective == "energy_drawn"
 
     def _step_grounds(self, road: Road) -> tuple[np.ndarray, np.ndarray]:
-        """``(rolling resistance, ground rows)`` of every step of ``road`` (:func:`transitions.ground_row`)."""
+        """``(rolling resistance, ground rows)`` of every step of ``road`` (:func:`transitions.ground_row`),
+        kept for the last :data:`GROUND_ROWS_KEPT` roads (a re-plan's road is read by its value
+        function, its plans and every control step on it)."""
+        kept = self._ground_rows.get(id(road))
+        if kept is not None and kept[0] is road:
+            return kept[1]
         peak, rolling = road.grounds()
         rows = [self._ground_row(a, mu, f, curve) for a, mu, f, curve in zip(road.slope_rad, peak, rolling, road.curve_table())]
         table = np.ascontiguousarray(np.array(rows, dtype=float).reshape(len(rows), 6))
+        self._keep_ground_rows(road, (rolling, table))
         return rolling, table
+
+    def _keep_ground_rows(self, road: Road, grounds: tuple[np.ndarray, np.ndarray]) -> None:
+        if len(self._ground_rows) >= GROUND_ROWS_KEPT:
+            self._ground_rows.pop(next(iter(self._ground_rows)))
+        self._ground_rows[id(road)] = (road, grounds)
+
+    def ground_rows(self, road: Road) -> tuple[np.ndarray, np.ndarray]:
+        """``(rolling resistance, ground rows)`` of every step of ``road`` (what :meth:`best_control_on`
+        reads: :func:`transitions.ground_row`)."""
+        return self._step_grounds(road)
 
     def _ground_row(self, slope_rad: float, peak_friction: float, rolling_resistance: float, curve) -> np.ndarray:
         c = self._constants
@@ -604,6 +624,8 @@ class SpatialPlanner:
         if j == 0 or j >= len(road.position_m):
             return None
         tail = road.tail(position_m, j)
+        rolling, table = self._step_grounds(road)  # the tail's steps are the road's from j - 1 on
+        self._keep_ground_rows(tail, (np.ascontiguousarray(rolling[j - 1:]), np.ascontiguousarray(table[j - 1:])))
         arrays = [np.concatenate([a[j:j + 1], a[j:]]) for a in (value.values, value.low_speed, value.low_value,
                                                                value.high_speed, value.high_value)]
         return self.plan(ValueFunction(tail, value.multiplier, *arrays), speed_mps)
@@ -629,7 +651,13 @@ class SpatialPlanner:
         [V] (``(inf, nan, 0)`` if none is admissible)."""
         load = tr.load_torque(self._constants, float(slope_rad), float(rolling_resistance))
         row = self._ground_row(slope_rad, peak_friction, rolling_resistance, curve)
-        return _best_control(self._constants, load, row, float(ds), float(speed_mps), self.speed_limit, self.controls,
+        return self.best_control_on(value, node, load, row, ds, speed_mps)
+
+    def best_control_on(self, value: ValueFunction, node: int, load: float, row: np.ndarray, ds: float,
+                        speed_mps: float) -> tuple[float, float, int]:
+        """:meth:`best_control` on a step given by its shaft ``load`` torque [N m] and its ground
+        ``row`` (:meth:`ground_rows`)."""
+        return _best_control(self._constants, float(load), row, float(ds), float(speed_mps), self.speed_limit, self.controls,
                              self.refinements, self.drawn_only, value.multiplier, value.values[node], self.speeds, self.dv,
                              value.low_speed[node], value.low_value[node], value.high_speed[node],
                              value.high_value[node])
