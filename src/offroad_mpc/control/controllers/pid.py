@@ -118,7 +118,7 @@ class SpeedPID(Controller):
             derivative = (self._derivative + self.kd * n * (error - previous)) / (1.0 + n * period)
         raw = self.kp * error + integral + derivative
         limited = min(max(raw, -self.output_limit), self.output_limit)
-        if self.anti_windup == "clamping" and raw != limited and np.sign(error) == np.sign(raw):
+        if self.anti_windup == "clamping" and raw != limited and (error > 0) == (raw > 0) and (error < 0) == (raw < 0):
             integral = self._integral  # hold the integrator while it would deepen the saturation
             raw = self.kp * error + integral + derivative
             limited = min(max(raw, -self.output_limit), self.output_limit)

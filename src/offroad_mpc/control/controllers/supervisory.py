@@ -96,6 +96,7 @@ class Supervisory(Controller):
         self.speed_loop_steps = 0
         self.compute_s = {SPEED_LOOP: 0.0, ECONOMIC: 0.0}
         self._zones: list[tuple[float, float]] | None = None
+        self._benign: tuple[float, float] | None = None
         self._road_key: object = None
         self._applied = 0.0
         self._transferring = False
@@ -109,6 +110,7 @@ class Supervisory(Controller):
         features = find_features(terrain, self.feature_slope_deg, self.merge_m)
         self._zones = [(start - self.lead_m, end + self.exit_m) for start, end in features]
         self._zones.append((terrain.finish_m - self.lead_m, float("inf")))
+        self._benign = None
         cruise = self.economic.cruise_speed_mps()
         self.speed_loop.reference_rad_s = self.economic.params.motor_speed_rad_s(cruise)
         self._road_key = id(terrain)
@@ -116,7 +118,16 @@ class Supervisory(Controller):
 
     def wanted(self, position_m: float) -> str:
         """The controller the rule picks at ``position_m``."""
-        return ECONOMIC if any(a <= position_m < b for a, b in self._zones or ()) else SPEED_LOOP
+        if self._benign is not None and self._benign[0] <= position_m < self._benign[1]:
+            return SPEED_LOOP  # still between the same two zones (the common case: no search)
+        for a, b in self._zones or ():
+            if a <= position_m < b:
+                return ECONOMIC
+        # the stretch between zones that holds position_m, kept for the next periods
+        low = max((b for _, b in self._zones or () if b <= position_m), default=-float("inf"))
+        high = min((a for a, _ in self._zones or () if a > position_m), default=float("inf"))
+        self._benign = (low, high)
+        return SPEED_LOOP
 
     def step(self, measurement: Measurement, preview: Preview) -> float:
         if self._zones is None or id(preview.terrain) != self._road_key:
