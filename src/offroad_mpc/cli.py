@@ -397,34 +397,38 @@ def _ground_names(table: dict, asked: Optional[list[str]]) -> list[str]:
 
 @app.command("traction-map")
 def traction_map_command(
-    config: Annotated[Optional[Path], typer.Option(help="scenario TOML file")] = None,
+    config: CONFIG = None,
     ground: Annotated[Optional[list[str]], typer.Option(help="ground type (repeatable); default every built-in one")] = None,
     output: Annotated[Path, typer.Option(help="directory for traction_map.json, .md and .png")] = Path("results"),
     points: Annotated[int, typer.Option(min=2, max=50, help="grid points per angle (downhill -47..0, uphill 0..13)")] = 4,
-    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+    workers: WORKERS = 2,
+    quiet: QUIET = False,
 ) -> None:
     """Gradeability (motor stall, adhesion) per ground and which ditches the optimum, the economic MPC
     and the tuned PID cross on each."""
-    scenario = _scenario(config, None, None, None)
+    check_output_directory(output)
+    scenario = _scenario(config, None, None)
     table = scenario.ground_table()
     names = _ground_names(table, ground)
     limits = {name: traction.gradeability(scenario.robot, table[name]) for name in names}
     downhills, uphills = traction.grid(points)
-    with _progress_bar("traction map", quiet) as progress:
+    with progress_bar(console, "traction map", "cells", quiet) as progress:
         task = progress.add_task("g", total=None)
         rows = traction.traversability(scenario, names, downhills, uphills, workers=workers,
-                                       progress=lambda d, t: progress.update(task, completed=d, total=t))
-    output.mkdir(parents=True, exist_ok=True)
-    record = {"gradeability": limits, "rows": rows, "voltage_limit_V": scenario.robot.voltage_limit_V}
-    atomic_write_text(output / "traction_map.json", json.dumps(record, indent=2, default=str) + "\n")
+                                       progress=reporter(progress, task))
+    # JSON has no infinity: the rigid ground's adhesion limit is written as null
+    finite = {n: {k: (None if isinstance(x, float) and math.isinf(x) else x) for k, x in v.items()} for n, v in limits.items()}
+    record = {"gradeability": finite, "rows": rows, "voltage_limit_V": scenario.robot.voltage_limit_V}
     grades = ["| ground | motor (stall) [deg] | adhesion [deg] | limited by |", "|---|---|---|---|"]
     grades += [f"| {n} | {v['motor_deg']:.2f} | {v['adhesion_deg']:.2f} | {v['limited_by']} |" for n, v in limits.items()]
     text = "\n".join(grades) + "\n\n" + traction.map_markdown(rows) + "\n"
-    atomic_write_text(output / "traction_map.md", text)
-    traversability_figure(rows, limits, output / "traction_map.png")
+    with OutputUnit(output, "traction_map") as unit:
+        atomic_write_text(unit.staging / "traction_map.json", strict_json(record) + "\n")
+        atomic_write_text(unit.staging / "traction_map.md", text)
+        traversability_figure(rows, limits, unit.staging / "traction_map.png")
+        unit.commit()
     if not quiet:
-        stdout.print(text)
+        stdout.print(Text(text))
 
 
 @app.command("ground-table")
@@ -433,24 +437,25 @@ def ground_table_command(
     terrain: Annotated[Optional[str], typer.Option(help="ditch, ditch:DOWN,UP, a CSV ... (its ground is replaced)")] = None,
     ground: Annotated[Optional[list[str]], typer.Option(help="ground type (repeatable); default every built-in one")] = None,
     output: Annotated[Path, typer.Option(help="directory for ground_table.json and ground_table.md")] = Path("results"),
-    workers: Annotated[int, typer.Option(min=1, max=64)] = 2,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+    workers: WORKERS = 2,
+    quiet: QUIET = False,
 ) -> None:
     """The road on each ground type x scheme (open-loop V, tuned PID, MPC-V, economic MPC, optimum):
     crossed, energy drawn to cross, slip energy, peak slip, speed limit respected."""
-    scenario = _scenario(config, terrain, None, None)
+    check_output_directory(output)
+    scenario = _scenario(config, terrain, None)
     names = _ground_names(scenario.ground_table(), ground)
-    with _progress_bar("ground table", quiet) as progress:
+    with progress_bar(console, "ground table", "grounds", quiet) as progress:
         task = progress.add_task("g", total=None)
-        rows = traction.ground_runs(scenario, names, workers=workers,
-                                    progress=lambda d, t: progress.update(task, completed=d, total=t))
+        rows = traction.ground_runs(scenario, names, workers=workers, progress=reporter(progress, task))
     checks = traction.check(rows)
-    output.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(output / "ground_table.json", json.dumps({"rows": rows, "checks": checks}, indent=2, default=str) + "\n")
-    atomic_write_text(output / "ground_table.md", traction.markdown(rows) + "\n")
+    with OutputUnit(output, "ground_table") as unit:
+        atomic_write_text(unit.staging / "ground_table.json", strict_json({"rows": rows, "checks": checks}) + "\n")
+        atomic_write_text(unit.staging / "ground_table.md", traction.markdown(rows) + "\n")
+        unit.commit()
     if not quiet:
-        stdout.print(traction.markdown(rows))
-        stdout.print(json.dumps(checks, indent=2, default=str))
+        stdout.print(Text(traction.markdown(rows)))
+        stdout.print(Text(strict_json(checks)))
 
 
 @app.command()

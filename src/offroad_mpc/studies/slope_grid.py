@@ -19,22 +19,50 @@ from offroad_mpc.sim.runner import run_optimum, run_scheme
 SCHEMES = ("economic_mpc", "pid_voltage", "pid_voltage_tuned")
 
 
-def _case(arguments: tuple[dict[str, Any], float, float]) -> dict[str, Any]:
-    data, downhill, uphill = arguments
-    scenario = Scenario.create(**data).with_changes(terrain=TerrainSpec(downhill_deg=downhill, uphill_deg=uphill))
+def _case(arguments: tuple[dict[str, Any], float, float, str | None, tuple[str, ...], bool]) -> dict[str, Any]:
+    data, downhill, uphill, ground_name, schemes, certify = arguments
+    scenario = Scenario.create(**data)
+    if not certify:  # the DP alone: whether a crossing exists is the question, not its energy
+        settings = dict(scenario.schemes)
+        settings["optimum"] = {**settings.get("optimum", {}), "certify": False}
+        scenario = scenario.with_changes(schemes=settings)
+    scenario = scenario.with_changes(terrain=TerrainSpec(downhill_deg=downhill, uphill_deg=uphill, ground=ground_name))
     _, optimum = run_optimum(scenario)
     row: dict[str, Any] = {
+        "ground": ground_name,
         "downhill_deg": downhill,
         "uphill_deg": uphill,
-        "optimum_feasible": optimum.crossed,
+        "optimum_crossed": optimum.crossed,
         "optimum_drawn_J": optimum.energy_drawn_to_cross_J,
     }
-    for scheme in SCHEMES:
+    for scheme in schemes:
         s = run_scheme(scenario, scheme).summary
         row[f"{scheme}_crossed"] = s.crossed
         row[f"{scheme}_practicable"] = s.practicable
         row[f"{scheme}_drawn_to_cross_J"] = s.energy_drawn_to_cross_J
     return row
+
+
+def grid_rows(
+    scenario: Scenario,
+    downhills_deg: Sequence[float],
+    uphills_deg: Sequence[float],
+    schemes: Sequence[str] = SCHEMES,
+    grounds: Sequence[str | None] = (None,),
+    certify: bool = True,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """One row per (ground, downhill, uphill) ditch of the default shape: whether the optimum crosses
+    and its energy drawn to cross [J], and for each of ``schemes`` crossed, practicable and energy.
+
+    ``grounds``: the ground of every segment (``None``: the rigid contact); ``certify=False`` runs the
+    optimum's DP without the certificate (collocation and tracked plans), enough for "crossable".
+    """
+    data = scenario.to_data()
+    jobs = [(data, float(d), float(u), g, tuple(schemes), bool(certify))
+            for g in grounds for d in downhills_deg for u in uphills_deg]
+    return parallel_map(_case, jobs, workers, progress)
 
 
 def slope_grid(
@@ -44,14 +72,13 @@ def slope_grid(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    data = scenario.to_data()
-    jobs = [(data, float(d), float(u)) for d in downhills_deg for u in uphills_deg]
-    return parallel_map(_case, jobs, workers, progress)
+    """The rigid ditches of the grid with the certified optimum and :data:`SCHEMES` (:func:`grid_rows`)."""
+    return grid_rows(scenario, downhills_deg, uphills_deg, SCHEMES, workers=workers, progress=progress)
 
 
 def check(rows: list[dict[str, Any]], pid_ratio: float = 0.4) -> dict[str, Any]:
     """The issue's two claims over the grid, with the worst ratios."""
-    missed = [(r["downhill_deg"], r["uphill_deg"]) for r in rows if r["optimum_feasible"] and not r["economic_mpc_practicable"]]
+    missed = [(r["downhill_deg"], r["uphill_deg"]) for r in rows if r["optimum_crossed"] and not r["economic_mpc_practicable"]]
     ratios = {}
     for pid in ("pid_voltage", "pid_voltage_tuned"):
         values = [
@@ -61,7 +88,7 @@ def check(rows: list[dict[str, Any]], pid_ratio: float = 0.4) -> dict[str, Any]:
         ]
         ratios[pid] = {"cases": len(values), "worst": max(values) if values else None}
     optimum = [r["economic_mpc_drawn_to_cross_J"] / r["optimum_drawn_J"] for r in rows
-               if r["optimum_feasible"] and r["economic_mpc_crossed"] and r["optimum_drawn_J"]]
+               if r["optimum_crossed"] and r["economic_mpc_crossed"] and r["optimum_drawn_J"]]
     return {
         "economic_mpc_misses_where_optimum_crosses": missed,
         "economic_over_pid": ratios,
@@ -78,7 +105,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     lines = [header, "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
-            f"| {r['downhill_deg']:g} | {r['uphill_deg']:g} | {cell(r['optimum_feasible'], r['optimum_drawn_J'] or 0)} | "
+            f"| {r['downhill_deg']:g} | {r['uphill_deg']:g} | {cell(r['optimum_crossed'], r['optimum_drawn_J'] or 0)} | "
             f"{cell(r['economic_mpc_crossed'], r['economic_mpc_drawn_to_cross_J'] or 0)} | "
             f"{cell(r['pid_voltage_crossed'], r['pid_voltage_drawn_to_cross_J'] or 0)} | "
             f"{cell(r['pid_voltage_tuned_crossed'], r['pid_voltage_tuned_drawn_to_cross_J'] or 0)} |"

@@ -19,10 +19,11 @@ import numpy as np
 
 from offroad_mpc.core.grounds import Ground
 from offroad_mpc.core.params import RobotParams
-from offroad_mpc.core.scenario import Scenario, TerrainSpec
+from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.workers import parallel_map
 from offroad_mpc.physics import laws
 from offroad_mpc.sim.runner import run_optimum, run_scheme
+from offroad_mpc.studies.slope_grid import grid_rows
 
 MAP_SCHEMES = ("economic_mpc", "pid_voltage_tuned")
 TABLE_SCHEMES = ("open_loop_voltage", "pid_voltage_tuned", "mpc_voltage", "economic_mpc")
@@ -47,28 +48,6 @@ def gradeability(params: RobotParams, ground: Ground) -> dict[str, float]:
             "limited_by": "motor" if motor <= adhesion else "adhesion"}
 
 
-def _uncertified(scenario: Scenario) -> Scenario:
-    schemes = dict(scenario.schemes)
-    schemes["optimum"] = {**schemes.get("optimum", {}), "certify": False}
-    return scenario.with_changes(schemes=schemes)
-
-
-def _map_case(arguments: tuple[dict[str, Any], str, float, float]) -> dict[str, Any]:
-    data, ground_name, downhill, uphill = arguments
-    base = Scenario.create(**data)
-    scenario = _uncertified(base.with_changes(terrain=TerrainSpec(downhill_deg=downhill, uphill_deg=uphill,
-                                                                  ground=ground_name)))
-    _, optimum = run_optimum(scenario)
-    row: dict[str, Any] = {"ground": ground_name, "downhill_deg": downhill, "uphill_deg": uphill,
-                           "optimum_crossed": optimum.crossed, "optimum_drawn_J": optimum.energy_drawn_to_cross_J}
-    for scheme in MAP_SCHEMES:
-        s = run_scheme(scenario, scheme).summary
-        row[f"{scheme}_crossed"] = s.crossed
-        row[f"{scheme}_practicable"] = s.practicable
-        row[f"{scheme}_drawn_to_cross_J"] = s.energy_drawn_to_cross_J
-    return row
-
-
 def traversability(
     scenario: Scenario,
     grounds: Sequence[str],
@@ -77,10 +56,10 @@ def traversability(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Rows per (ground, downhill, uphill): which of the optimum, the economic MPC and the tuned PID cross."""
-    data = scenario.to_data()
-    jobs = [(data, g, float(d), float(u)) for g in grounds for d in downhills_deg for u in uphills_deg]
-    return parallel_map(_map_case, jobs, workers, progress)
+    """Rows per (ground, downhill, uphill): which of the optimum (uncertified DP), the economic MPC
+    and the tuned PID cross (:func:`offroad_mpc.studies.slope_grid.grid_rows` with the ground)."""
+    return grid_rows(scenario, downhills_deg, uphills_deg, MAP_SCHEMES, grounds, certify=False, workers=workers,
+                     progress=progress)
 
 
 def _table_case(arguments: tuple[dict[str, Any], str]) -> dict[str, Any]:
