@@ -9,13 +9,16 @@ import sys
 import numpy as np
 import pytest
 
-from offroad_mpc.control.motor_models import motor_voltage_model, with_traction_outputs
+from offroad_mpc.control.motor_models import (
+    motor_current_model, motor_voltage_model, with_input_memory, with_traction_outputs,
+)
 from offroad_mpc.control.planning.spatial_dp import optimal_crossing
 from offroad_mpc.core.grounds import ground
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.scenario import PlanningSettings, Scenario
 from offroad_mpc.core.terrain import parse_terrain
 from offroad_mpc.physics import laws
+from offroad_mpc.sim.metrics import slipping
 from offroad_mpc.sim.runner import run_optimum, run_scheme
 from offroad_mpc.studies.traction import gradeability
 
@@ -118,6 +121,93 @@ def test_mpc_voltage_with_the_traction_constraint_slips_less_on_gravel():
         runs[label] = summarize(simulate(build_plant(scenario, road), controller, 6.0), scenario.simulation)
     assert runs["constrained"].slip_energy_J < 0.6 * runs["thesis"].slip_energy_J
     assert runs["constrained"].peak_slip < runs["thesis"].peak_slip
+
+
+def test_mpc_current_traction_outputs_are_the_contact_force_of_the_applied_current(params):
+    """MPC-I's model keeps the applied current as a state (its MV may not feed through): the next
+    state holds the move exactly, the other states move as the discretised model says, and the
+    traction outputs are F -+ F_max with that current (the same law as MPC-V's)."""
+    base = motor_current_model(params).model.discretize(0.02)
+    model = with_traction_outputs(with_input_memory(base, 0, "applied_current"), params, speed_state=1, current_state=2)
+    assert model.states == 3 and model.dt == 0.02
+    rng = np.random.default_rng(5)
+    p = params
+    for _ in range(5):
+        chi, w, held, current, load, upper, lower = rng.normal(size=7) * (1, 50, 1, 1, 0.02, 5, 5)
+        u = np.array([current, load, upper, lower])
+        x_next = model.A @ np.array([chi, w, held]) + model.B @ u
+        assert x_next[2] == current
+        np.testing.assert_allclose(x_next[:2], base.A @ [chi, w] + base.B @ [current, load], rtol=1e-12, atol=1e-12)
+        y = model.C @ x_next + model.D @ u
+        acceleration = laws.shaft_acceleration(current, x_next[1], load, p.torque_constant_Nm_per_A, p.damping_Nm_s_per_rad,
+                                               p.effective_inertia_kg_m2) * p.wheel_radius_m / p.gear_ratio
+        force = laws.required_contact_force_N(0.0, p.mass_factor * p.mass_kg / p.motor_count, acceleration)
+        assert y[2] == pytest.approx(force + upper) and y[3] == pytest.approx(force + lower)
+
+
+def wet_asphalt_mpc_current(margin, duration_s=4.0):
+    """MPC-I (100-step horizon) on the default ditch on wet asphalt: its summary and its committed steps."""
+    from offroad_mpc.control.controllers.preview_mpc import MPCCurrent
+    from offroad_mpc.physics.plant import build_plant
+    from offroad_mpc.sim.simulate import simulate
+    from offroad_mpc.sim.summary import summarize
+
+    scenario = Scenario.create(terrain={"name": "ditch", "ground": "asphalt_wet"}, simulation={"duration_s": duration_s})
+    controller = MPCCurrent(scenario.robot, 100, 0.02, (1.0, 0.1), traction_margin=margin)
+    steps = []
+    commit = controller.mpc.commit
+    controller.mpc.commit = lambda info: (steps.append(info), commit(info))
+    trajectory = simulate(build_plant(scenario, scenario.build_terrain()), controller, duration_s)
+    spinning, locked = slipping(trajectory)
+    runaway = np.flatnonzero(spinning | locked)
+    first = float(trajectory.time_s[runaway[0]]) if len(runaway) else math.inf
+    return summarize(trajectory, scenario.simulation), steps, controller, first
+
+
+def test_mpc_current_with_the_traction_constraint_slips_less_braking_on_wet_asphalt():
+    """Braking on the 47 deg drop on wet asphalt (the grade alone asks 1.5 x the adhesion): the soft
+    traction constraint (the default on a slip ground) against the thesis's MPC-I without it. The
+    slip energy and the peak slip drop; every committed plan keeps the contact force within the
+    limit ``(1 - margin) mu_peak N_d`` plus its slack (ECR 1: the slack in newtons), and until the
+    wheels first pass the curve's peak the slack stays below 1 % of that limit. (After that the
+    rigid model and its disturbance estimate no longer describe the locked wheel: the plans
+    violate the bound by up to thousands of newtons of slack, as they would any output bound.)"""
+    constrained, steps, controller, runaway_s = wet_asphalt_mpc_current(MARGIN)
+    thesis, _, _, thesis_runaway_s = wet_asphalt_mpc_current(None)
+    assert thesis_runaway_s < runaway_s < 3.7  # both lock on the drop (1.2 .. 2.7 m), the constrained later
+    assert controller.mpc.solver_name == "stagewise"
+    assert constrained.slip_energy_J < 0.9 * thesis.slip_energy_J
+    assert constrained.peak_slip < 0.6 * thesis.peak_slip
+    g = ground("asphalt_wet")
+    limit = laws.traction_limit_N(peak(g), laws.normal_load_N(params_driven_weight(), math.cos(math.radians(47))), MARGIN)
+    worst = 0.0
+    for k, info in enumerate(steps):
+        y = info.predicted_outputs
+        assert np.all(y[:, 2] <= info.slack + 1e-6) and np.all(y[:, 3] >= -info.slack - 1e-6)
+        if k * 0.02 < runaway_s:
+            worst = max(worst, info.slack)
+    assert 0 < worst <= 0.01 * limit  # the constraint was active on the drop
+
+
+def params_driven_weight():
+    p = RobotParams()
+    return p.driven_weight_share * p.weight_N / p.motor_count
+
+
+def test_mpc_current_traction_qp_equals_an_independent_cvxpy_solve():
+    """One MPC-I step at the top of the wet-asphalt drop, the traction offsets varying along the
+    horizon (level road, then the drop): the engine's move and slack equal CVXPY + Clarabel's."""
+    from offroad_mpc.control.mpc.cvxpy_reference import solve_reference
+
+    _, steps, controller, _ = wet_asphalt_mpc_current(MARGIN, duration_s=2.76)
+    info = steps[-1]
+    preview = info._preview
+    assert np.ptp(preview[:, 1]) > 5.0  # the bound moves along the horizon (F_static - F_max changes at the edge)
+    expected, slack, status = solve_reference(controller.mpc, info.state_estimate, info._previous_input, preview,
+                                              info._reference, info._target)
+    assert status == "optimal"
+    np.testing.assert_allclose(info.move, expected[0], atol=1e-6)
+    assert info.slack == pytest.approx(slack, abs=1e-6)
 
 
 def test_gradeability_by_motor_and_by_adhesion():

@@ -270,9 +270,13 @@ def noise_covariances(model: DisturbanceModel, mv_variance: np.ndarray, disturba
 
 
 def _filter_radius(model: DisturbanceModel, covariances: tuple[np.ndarray, np.ndarray]) -> tuple[float | None, KalmanGain | None]:
-    """Spectral radius of the steady-state Kalman filter, or None if the model is not observable."""
+    """Spectral radius of the steady-state Kalman filter, or None if the model is not detectable.
+
+    Detectable (every unobservable mode stable) is what the filter needs; a model may carry a
+    stable unobservable state, such as MPC-I's memory of its last move
+    (:func:`offroad_mpc.control.motor_models.with_input_memory`), which no prediction reads."""
     C = model.C_measured
-    if not structure(model.A, np.zeros((model.states, 0)), C).observable:
+    if not structure(model.A, np.zeros((model.states, 0)), C).detectable:
         return None, None
     try:
         gain = kalman_gain(model.A, C, *covariances)
@@ -326,7 +330,7 @@ def design_estimator(plant: PlantModel, output_disturbance: str | list[int], mv_
             model = _augment(plant, [])
             radius, gain = _filter_radius(model, covariances(model))
             if gain is None:
-                raise InputError("estimator: the plant is not observable from the measured outputs, even without "
+                raise InputError("estimator: the plant is not detectable from the measured outputs, even without "
                                  "disturbance models")
             reason = "no integrator keeps the model observable: no disturbance model, tracking is not offset-free"
             best = (radius, model, gain)

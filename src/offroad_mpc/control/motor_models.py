@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from offroad_mpc.control.lti import PorterBradshaw, StateSpace, porter_bradshaw
+from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.physics import laws
 
@@ -79,28 +80,53 @@ def motor_current_model(params: RobotParams, inertia_kg_m2: float | None = None)
                                      model.state_names, model.input_names, model.output_names), result.B2)
 
 
-def with_traction_outputs(model: StateSpace, params: RobotParams) -> StateSpace:
-    """The MPC-V model with the traction limit as two outputs (issue 16).
+def with_input_memory(model: StateSpace, input_index: int, name: str) -> StateSpace:
+    """A discrete model with one more state that holds the last value of an input,
+    ``x_new(k+1) = u_j(k)``, so that an output can read the input applied over the step before it
+    without feeding it through (the MPC's models may not: the MPC Toolbox's rule). The other
+    states' dynamics are unchanged; the new state is unobservable and its mode at 0 (detectable)."""
+    if not model.is_discrete:
+        raise InputError("with_input_memory needs a discrete model (discretise it first)")
+    n, m = model.states, model.B.shape[1]
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = model.A
+    B = np.zeros((n + 1, m))
+    B[:n] = model.B
+    B[n, input_index] = 1.0
+    C = np.hstack([model.C, np.zeros((model.C.shape[0], 1))])
+    return StateSpace(A, B, C, model.D, model.dt, state_names=(*model.state_names, name),
+                      input_names=model.input_names, output_names=model.output_names)
+
+
+def with_traction_outputs(model: StateSpace, params: RobotParams, speed_state: int = 0,
+                          current_state: int = 1) -> StateSpace:
+    """A motor model with the traction limit as two outputs (issue 16).
 
     The tangential force a driven wheel must transmit, ``F = F_static + m_v (r/i) dw/dt`` with
     ``dw/dt = (K I - b w - T_mech) / J_eff`` (:func:`offroad_mpc.physics.laws.required_contact_force_N`),
-    is linear in the states and the load torque; the known parts along the horizon (``F_static`` and
-    the limit ``F_max = (1 - margin) mu_peak N_d`` at each planned position) enter as two measured
-    disturbances, ``F_static - F_max`` and ``F_static + F_max``, so that the outputs
-    ``F - F_max <= 0`` and ``F + F_max >= 0`` have fixed bounds. States [w, I]; inputs [V_a, T_mech,
-    V_brush, F_static - F_max, F_static + F_max]; outputs [w, I, F - F_max, F + F_max].
+    is linear in the motor speed and current states and the load torque; the known parts along the
+    horizon (``F_static`` and the limit ``F_max = (1 - margin) mu_peak N_d`` at each planned position)
+    enter as two measured disturbances, ``F_static - F_max`` and ``F_static + F_max``, so that the
+    outputs ``F - F_max <= 0`` and ``F + F_max >= 0`` have fixed bounds. ``speed_state`` and
+    ``current_state`` say where w and I are in the model's state: MPC-V's [w, I] (the defaults), or
+    MPC-I's [chi_1, w, I held] (:func:`with_input_memory`: the current, its MV, over the step before).
+    Inputs: the model's and ``F_static - F_max``, ``F_static + F_max``; outputs: the model's and
+    ``F - F_max``, ``F + F_max``. The load torque is the model's second input (both designs).
     """
     p = params
     J = p.effective_inertia_kg_m2
     K, b = p.torque_constant_Nm_per_A, p.damping_Nm_s_per_rad
     scale = p.mass_factor * p.mass_kg / p.motor_count * p.wheel_radius_m / p.gear_ratio / J  # m_v (r/i) / J_eff
-    force = np.array([-scale * b, scale * K])
-    B = np.hstack([model.B, np.zeros((2, 2))])
+    n, m, ny = model.states, model.B.shape[1], model.C.shape[0]
+    force = np.zeros(n)
+    force[speed_state] = -scale * b
+    force[current_state] = scale * K
+    B = np.hstack([model.B, np.zeros((n, 2))])
     C = np.vstack([model.C, force, force])
-    D = np.zeros((4, 5))
-    D[:2, :3] = model.D
-    D[2, 1] = D[3, 1] = -scale
-    D[2, 3] = D[3, 4] = 1.0
+    D = np.zeros((ny + 2, m + 2))
+    D[:ny, :m] = model.D
+    D[ny, 1] = D[ny + 1, 1] = -scale
+    D[ny, m] = D[ny + 1, m + 1] = 1.0
     return StateSpace(model.A, B, C, D, model.dt, state_names=model.state_names,
                       input_names=(*model.input_names, "static_force_minus_traction", "static_force_plus_traction"),
                       output_names=(*model.output_names, "contact_force_over_traction", "contact_force_under_traction"))

@@ -14,6 +14,13 @@ One mechanism, :class:`PreviewMPC`, parametrised twice:
   take those of MPC-V (MV 1 about the level-road current as its target, w 0.1) and leave chi_1
   unweighted (its level has no reference). |I| <= 8 A (hard), w >= 0 (soft).
 
+On a slip ground both get the traction limit as a soft output constraint on the contact force the
+rigid model predicts (:func:`~offroad_mpc.control.motor_models.with_traction_outputs`, one
+mechanism): MPC-V reads the current from its state; MPC-I's current is its MV, which an output may
+not feed through, so its discrete model keeps the current of the step before as a state
+(:func:`~offroad_mpc.control.motor_models.with_input_memory`) and the bound is, in effect, a bound
+on the MV that moves with the slope and ground ahead (normal load, friction peak).
+
 Terrain preview: the load ahead depends on where the robot will be, which depends on the plan.
 Each step the controller maps the road map onto the positions of its predicted speed profile,
 solves, maps again onto the new plan's positions, and repeats (damped by half) until the plan
@@ -37,6 +44,7 @@ from offroad_mpc.control.motor_models import (
     level_road_current,
     motor_current_model,
     motor_voltage_model,
+    with_input_memory,
     with_traction_outputs,
 )
 from offroad_mpc.control.mpc import Constraints, MPCController, MPCModel, Weights
@@ -220,9 +228,9 @@ class PreviewMPC(Controller):
         min_ecr[design.speed_output] = 1.0
         self.traction = design.traction_margin is not None
         upper = {}
-        if self.traction:  # F - F_max <= 0 and F + F_max >= 0, soft (ECR 1: as the speed's bound)
-            y_max[2], max_ecr[2] = 0.0, 1.0
-            y_min[3], min_ecr[3] = 0.0, 1.0
+        if self.traction:  # the last two outputs: F - F_max <= 0 and F + F_max >= 0, soft (ECR 1: as the speed's bound)
+            y_max[-2], max_ecr[-2] = 0.0, 1.0
+            y_min[-1], min_ecr[-1] = 0.0, 1.0
             upper = {"y_max": y_max, "y_max_ecr": max_ecr}
         self.mpc = MPCController(
             model, prediction_horizon=self.horizon, control_horizon=self.horizon if control_horizon is None else control_horizon,
@@ -250,7 +258,7 @@ class PreviewMPC(Controller):
         """Preview the load from now on with ``params``'s mass and rolling resistance (an online
         estimate); the prediction model (``J_eff``, the motor) stays the design's. MPC-V and MPC-I
         have no speed-limit constraint: ``speed_margin_mps`` does not apply."""
-        self.loads = TerrainLoadPreview(params, self.period_s)
+        self.loads = TerrainLoadPreview(params, self.period_s, self.design.traction_margin or 0.0)
 
     def measured_outputs(self, measurement: Measurement) -> np.ndarray:
         """The outputs the design measures (MPC-V: w, I; MPC-I: chi_1, w)."""
@@ -371,13 +379,31 @@ def mpc_voltage_design(params: RobotParams, weights: tuple[float, float, float],
     )
 
 
-def mpc_current_design(params: RobotParams, weights: tuple[float, float]) -> PreviewMPCDesign:
-    """Thesis MPC-I (2.3.4) with the Porter-Bradshaw model. ``weights`` = (I about its target, w)."""
+def mpc_current_design(params: RobotParams, weights: tuple[float, float], traction_margin: float | None = None,
+                       period_s: float | None = None) -> PreviewMPCDesign:
+    """Thesis MPC-I (2.3.4) with the Porter-Bradshaw model. ``weights`` = (I about its target, w);
+    ``traction_margin`` set (a slip ground, ``period_s`` then needed: the model is discretised to
+    keep the applied current as a state): the traction limit as MPC-V has it, a soft output
+    constraint on the contact force (:func:`offroad_mpc.control.motor_models.with_traction_outputs`)."""
+    model = motor_current_model(params).model
+    references = (0.0, params.rated_motor_speed_rad_s)
+    if traction_margin is None:
+        return PreviewMPCDesign(
+            name="mpc_current", converter=Converter.CURRENT, model=model,
+            manipulated=(0,), measured_disturbances=(1,), unmeasured_disturbances=(), speed_output=1,
+            output_weights=(0.0, weights[1]), mv_weight=weights[0], mv_limit=params.current_limit_A,
+            mv_target=level_road_current(params), references=references,
+        )
+    if period_s is None:
+        raise InputError("mpc_current with a traction margin needs period_s (its model is discretised)")
+    held = with_input_memory(model.discretize(period_s), 0, "applied_current")
     return PreviewMPCDesign(
-        name="mpc_current", converter=Converter.CURRENT, model=motor_current_model(params).model,
-        manipulated=(0,), measured_disturbances=(1,), unmeasured_disturbances=(), speed_output=1,
-        output_weights=(0.0, weights[1]), mv_weight=weights[0], mv_limit=params.current_limit_A,
-        mv_target=level_road_current(params), references=(0.0, params.rated_motor_speed_rad_s),
+        name="mpc_current", converter=Converter.CURRENT,
+        model=with_traction_outputs(held, params, speed_state=1, current_state=2),
+        manipulated=(0,), measured_disturbances=(1, 2, 3), unmeasured_disturbances=(), speed_output=1,
+        output_weights=(0.0, weights[1], 0.0, 0.0), mv_weight=weights[0], mv_limit=params.current_limit_A,
+        mv_target=level_road_current(params), references=(*references, 0.0, 0.0), measured_outputs=(0, 1),
+        traction_margin=float(traction_margin),
     )
 
 
@@ -396,6 +422,7 @@ class MPCCurrent(PreviewMPC):
     """``mpc_current`` (see module docstring)."""
 
     def __init__(self, params: RobotParams, horizon: int, period_s: float, weights: tuple[float, float],
-                 preview: bool = True, preview_iterations: int = 4, solver: str = "auto") -> None:
-        super().__init__(params, mpc_current_design(params, weights), horizon, period_s, preview, preview_iterations,
-                         solver=solver)
+                 preview: bool = True, preview_iterations: int = 4, solver: str = "auto",
+                 traction_margin: float | None = None) -> None:
+        super().__init__(params, mpc_current_design(params, weights, traction_margin, period_s), horizon, period_s,
+                         preview, preview_iterations, solver=solver)

@@ -225,8 +225,11 @@ def _mpc_voltage(scenario: Scenario, s: MPCVoltageSettings) -> Controller:
 
 
 def _mpc_current(scenario: Scenario, s: MPCCurrentSettings) -> Controller:
+    # on a slip ground the traction limit is a soft output constraint, as MPC-V's (rigid: the thesis's MPC-I)
+    traction = None if scenario.build_terrain().rigid else scenario.planning.traction_margin
     return MPCCurrent(scenario.robot, s.horizon_steps, scenario.simulation.control_period_s,
-                      (s.weight_current, s.weight_speed), s.preview, s.preview_iterations, solver=s.qp_solver)
+                      (s.weight_current, s.weight_speed), s.preview, s.preview_iterations, solver=s.qp_solver,
+                      traction_margin=traction)
 
 
 def _economic_mpc(scenario: Scenario, s: EconomicMPCSettings) -> Controller:
