@@ -236,3 +236,20 @@ def test_traction_map_command(tmp_path):
     # the level road is crossed on both; the 47/13 ditch by the optimum only on the rigid ground
     assert rows[("gravel", 0.0, 0.0)]["optimum_crossed"] and rows[("rigid", -47.0, 13.0)]["optimum_crossed"]
     assert not rows[("gravel", -47.0, 13.0)]["optimum_crossed"]
+
+
+def test_the_time_indexed_road_refuses_slip_grounds(params):
+    """The time-indexed road (the thesis's Simulink reproduction, rigid contact) takes the rigid
+    ground only: its planners see a road that follows the clock, and a ground that follows the clock
+    is no ground; a slip ground there is a one-line error, exit status 2 in the CLI."""
+    from offroad_mpc.core.errors import InputError
+    from offroad_mpc.physics.plant import Plant
+
+    with pytest.raises(InputError, match="road_indexing = 'time'.*rigid ground only, not gravel"):
+        Plant(params, parse_terrain("ditch:-30,10:gravel"), road_indexing="time")
+    Plant(params, parse_terrain("ditch:-30,10"), road_indexing="time")  # the rigid ditch as before
+    result = subprocess.run([sys.executable, "-m", "offroad_mpc.cli", "run", "--terrain", "ditch:-30,10:gravel",
+                             "--road-indexing", "time", "--scheme", "open_loop_voltage", "--quiet", "--no-figures"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert "road_indexing = 'time'" in result.stderr

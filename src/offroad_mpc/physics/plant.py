@@ -111,6 +111,12 @@ class Plant:
             raise InputError(f"step_s = {step_s!r} is invalid (allowed range (0, 0.02] s)")
         if road_indexing not in ("position", "time"):
             raise InputError(f"road_indexing = {road_indexing!r} is invalid: use 'position' or 'time'")
+        if road_indexing == "time" and not terrain.rigid:
+            # the time-indexed road reproduces the thesis's Simulink model (rigid contact); a ground
+            # under the wheel that follows the clock instead of the position is no ground at all
+            slip = sorted({g.name for g in terrain.grounds if not g.rigid})
+            raise InputError(f"road_indexing = 'time' (the thesis's time-indexed road) takes the rigid ground only, "
+                             f"not {', '.join(slip)}; use road_indexing = 'position' on slip grounds")
         nominal = params.rated_speed_mps if nominal_speed_mps is None else float(nominal_speed_mps)
         if not (np.isfinite(nominal) and nominal > 0):
             raise InputError(f"nominal_speed_mps = {nominal_speed_mps!r} is invalid (allowed range > 0)")

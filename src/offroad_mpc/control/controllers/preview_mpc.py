@@ -280,7 +280,7 @@ class PreviewMPC(Controller):
         if self.traction and preview.road_indexing == "position":
             return np.column_stack(self.loads.loads_and_grip(measurement, preview, speeds))
         loads, _ = self.loads.loads(measurement, preview, speeds)
-        if self.traction:  # time-indexed road: no traction limit (offsets far outside)
+        if self.traction:  # time-indexed road (the plant takes it on the rigid ground only): offsets far outside
             far = 1e9
             return np.column_stack([loads, np.full(len(loads), -far), np.full(len(loads), far)])
         return loads
