@@ -104,8 +104,9 @@ class EconomicMPCSettings(_Settings):
     speed_margin_mps: float = Field(0.005, ge=0, le=1, description="planned below simulation.speed_limit_mps by this")
     replan_distance_m: float = Field(0.25, gt=0, le=1e4, description="re-plan when the window's end has moved this far "
                                      "(with a feature or the finish in view; everywhere if lookahead_min_m is none)")
-    lookahead_min_m: float | None = Field(1.0, ge=0, le=1e4, description="benign road ahead: re-plan when the "
-                                          "window's look-ahead falls below this (none: as near features)")
+    lookahead_min_m: float | None = Field(None, ge=0, le=1e4, description="benign road ahead: re-plan when the "
+                                          "window's look-ahead falls below this (unset: as near features; long "
+                                          "routes set it, see docs/routes.md)")
     tube_mps: float = Field(0.1, gt=0, le=10, description="benign road ahead: re-plan when the measured speed is "
                             "this far off the plan")
 
