@@ -70,6 +70,8 @@ class CollocationResult:
     solve_time_s: float
     refined: list[dict[str, float]] = field(default_factory=list)
     """The re-solves with smaller smoothing: smoothing and energy drawn of each."""
+    cpu_time_s: float = 0.0
+    """CPU time of this process for building and solving (all re-solves) [s]."""
 
     @property
     def max_speed_mps(self) -> float:
@@ -115,6 +117,8 @@ def collocate(
     max_iterations: int = 1000,
     max_seconds: float = 60.0,
     traction_margin: float = 0.0,
+    print_level: int = 0,
+    ipopt_options: dict | None = None,
 ) -> CollocationResult:
     """Optimise the full model's crossing on the mesh of the dynamic program's ``plan`` (its nodes,
     each interval split ``mesh_factor`` times), started from that plan.
@@ -130,7 +134,7 @@ def collocate(
     traction_margin
         On a slip ground: the share of the adhesion left unused (the dynamic program's).
     """
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     p = params
     n = p.motor_count
     ratio = p.gear_ratio / p.wheel_radius_m
@@ -162,6 +166,13 @@ def collocate(
     key = "energy_drawn_J" if objective == "energy_drawn" else "energy_J"
     plan_energy = plan.energy_drawn_J if objective == "energy_drawn" else plan.energy_J
 
+    # nominal magnitudes: of the states (time, motor speed, current, energy) and of their rates
+    nominal_time = max(float(plan.crossing_time_s), 1.0)
+    nominal_energy = max(float(plan_energy), 1.0)
+    nominal_power = nominal_energy / nominal_time
+    state_scale = casadi.DM([nominal_time, ratio, 1.0, nominal_energy])
+    row_scale = casadi.DM([1.0, 1.0 / ratio, p.armature_inductance_H, 1.0 / nominal_power])
+
     opti = casadi.Opti()
     eps_v = opti.parameter()
     delta = opti.parameter()
@@ -186,6 +197,10 @@ def collocate(
     start_inner = opti.variable(4, degree * first_count)
     start_voltage = opti.variable(1, first_count)
     start_slack = opti.variable(1, degree * first_count)
+    start_scale = casadi.DM([1.0, ratio, 1.0, nominal_energy])
+    opti.set_linear_scale(start_nodes, casadi.repmat(start_scale, 1, first_count + 1))
+    opti.set_linear_scale(start_inner, casadi.repmat(start_scale, 1, degree * first_count))
+    opti.set_linear_scale(start_slack, nominal_power)
     opti.subject_to(start_nodes[:, 0] == np.zeros(4))
     opti.subject_to(duration >= 1e-4)
     first_full = laws.gearbox_factor(weight_radius * (rolling_all[0] * math.cos(first_slope) + math.sin(first_slope)),
@@ -202,7 +217,7 @@ def collocate(
         derivative = C[0, j + 1] * start_nodes[:, :first_count]
         for r in range(degree):
             derivative = derivative + C[r + 1, j + 1] * start_inner[:, list(range(r, degree * first_count, degree))]
-        opti.subject_to(derivative == step * derivative_of[:, columns])
+        opti.subject_to(row_scale * (derivative / step - derivative_of[:, columns]) == 0)
     opti.subject_to(start_nodes[:, 1:] == start_inner[:, list(range(degree - 1, degree * first_count, degree))])
     opti.subject_to(start_slack >= power)
     opti.subject_to(start_slack >= 0)
@@ -215,6 +230,9 @@ def collocate(
     inner = opti.variable(4, degree * count)
     voltage = opti.variable(1, count)
     slack = opti.variable(1, degree * count)
+    opti.set_linear_scale(states, casadi.repmat(state_scale, 1, count + 1))
+    opti.set_linear_scale(inner, casadi.repmat(state_scale, 1, degree * count))
+    opti.set_linear_scale(slack, nominal_power)
     first_time = plan.time_s[1] - plan.time_s[0]
     opti.subject_to(states[0, 0] == duration)
     opti.subject_to(states[1:, 0] == start_nodes[1:, first_count])
@@ -226,16 +244,20 @@ def collocate(
     if len(limited):
         bound = casadi.DM(np.repeat(grips, degree)[limited]).T
         opti.subject_to(opti.bounded(-bound, force[:, limited.tolist()], bound))
-    per_metre = ratio / inner[1, :]  # dt/dx = 1/v
-    derivative_of = casadi.vertcat(per_metre, acc * per_metre, irate * per_metre,
-                                   (slack if objective == "energy_drawn" else power) * per_metre)
-    lengths = casadi.DM(h).T
+    # the collocation equations d(state)/dx = rate / v multiplied by v / h and each row divided by
+    # its nominal rate (time, speed, current in volts through L, power): O(1) residuals, bilinear
+    # in the speed instead of singular at low speed
+    time_rate = casadi.vertcat(casadi.DM.ones(1, degree * count), acc, irate,
+                               slack if objective == "energy_drawn" else power)
+    per_length = casadi.repmat(casadi.DM(1.0 / h).T, 4, 1)
     for j in range(degree):
         columns = list(range(j, degree * count, degree))
         derivative = C[0, j + 1] * states[:, :count]
         for r in range(degree):
             derivative = derivative + C[r + 1, j + 1] * inner[:, list(range(r, degree * count, degree))]
-        opti.subject_to(derivative == casadi.repmat(lengths, 4, 1) * derivative_of[:, columns])
+        speed_here = casadi.repmat(inner[1, columns] / ratio, 4, 1)
+        residual = speed_here * derivative * per_length - time_rate[:, columns]
+        opti.subject_to(row_scale * residual == 0)
     opti.subject_to(states[:, 1:] == inner[:, list(range(degree - 1, degree * count, degree))])
     opti.subject_to(slack >= power)
     opti.subject_to(slack >= 0)
@@ -246,16 +268,22 @@ def collocate(
     opti.minimize(states[3, count])
     # --- initial guess along the plan (times, speeds, currents, energies at the mesh)
     plan_times = np.asarray(plan.time_s) - plan.time_s[0]
-    spent = plan_energy * plan_times / max(plan_times[-1], 1e-9)
-    at_time = np.linspace(0.0, first_time, first_count + 1)
-    opti.set_initial(duration, max(first_time, 1e-3))
-    first_speed = np.interp(at_time, [0.0, first_time], [0.0, plan.speed_mps[1]])
+    steps_energy = plan.step_energy_drawn_J if objective == "energy_drawn" else plan.step_energy_J
+    if steps_energy is not None and len(steps_energy) == len(plan.position_m) - 1:
+        spent = np.concatenate([[0.0], np.cumsum(steps_energy)])  # the plan's energy at its nodes
+    else:
+        spent = plan_energy * plan_times / max(plan_times[-1], 1e-9)
+    # the first step at the constant acceleration that reaches the plan's speed at its end
+    first_time = max(first_time, 1e-3)
+    opti.set_initial(duration, first_time)
     guess_current = plan.current_A[0] if len(plan.current_A) else 0.0
-    opti.set_initial(start_nodes, np.vstack([x_mesh[0] + (x_mesh[1] - x_mesh[0]) * at_time / max(first_time, 1e-9),
-                                             ratio * first_speed, np.full(first_count + 1, guess_current),
-                                             np.interp(at_time, plan_times, spent)]))
-    opti.set_initial(start_inner, np.repeat(np.vstack([np.full(first_count, x_mesh[1]), ratio * np.full(first_count, plan.speed_mps[1]),
-                                                       np.full(first_count, guess_current), np.zeros(first_count)]), degree, axis=1))
+    node_times = np.linspace(0.0, first_time, first_count + 1)
+    point_times = (node_times[:-1, None] + (first_time / first_count) * tau[None, :]).ravel()
+    for variable, at_time in ((start_nodes, node_times), (start_inner, point_times)):
+        share = at_time / first_time
+        opti.set_initial(variable, np.vstack([x_mesh[0] + (x_mesh[1] - x_mesh[0]) * share ** 2,
+                                              ratio * plan.speed_mps[1] * share, np.full(len(at_time), guess_current),
+                                              spent[1] * share]))
     opti.set_initial(start_voltage, plan.voltage_V[0] if len(plan.voltage_V) else 0.0)
     x_nodes = x_mesh[1:]
     x_points = (x_nodes[:-1, None] + h[:, None] * tau[None, :]).ravel()
@@ -267,8 +295,15 @@ def collocate(
     middle = 0.5 * (x_nodes[:-1] + x_nodes[1:])
     steps = np.clip(np.searchsorted(plan.position_m, middle) - 1, 0, max(len(plan.voltage_V) - 1, 0))
     opti.set_initial(voltage, plan.voltage_V[steps][None, :])
-    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"},
-                {"tol": tolerance, "max_iter": max_iterations, "max_cpu_time": max_seconds, "mu_strategy": "adaptive"})
+    # the slack at the plan's power drawn, so that the energy equations hold at the start
+    point_steps = np.clip(np.searchsorted(plan.position_m, x_points) - 1, 0, max(len(plan.voltage_V) - 1, 0))
+    plan_power = n * np.asarray(plan.voltage_V)[point_steps] * np.asarray(plan.current_A)[point_steps]
+    opti.set_initial(slack, (np.maximum(plan_power, 0.0) if objective == "energy_drawn" else plan_power)[None, :])
+    opti.set_initial(start_slack, max(n * float(plan.voltage_V[0]) * float(plan.current_A[0]), 0.0) if len(plan.voltage_V) else 0.0)
+    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": print_level, "ipopt.sb": "yes"},
+                {"tol": tolerance, "max_iter": max_iterations, "max_cpu_time": max_seconds,
+                 "mu_strategy": "monotone", "mu_init": 1e-3,
+                 **(ipopt_options or {})})
     eps, dlt = smoothing
     refined: list[dict[str, float]] = []
     result = None
@@ -307,7 +342,7 @@ def collocate(
         energy_J=energy if objective == "energy_drawn" else float(final[3]), crossing_time_s=float(final[0]),
         time_s=time_s, position_m=position_m, speed_mps=speed_mps, current_A=current_A, voltage_V=voltage_V,
         intervals=int(count + first_count), smoothing=used, iterations=int(stats.get("iter_count", 0)),
-        solve_time_s=time.perf_counter() - started, refined=refined,
+        solve_time_s=time.perf_counter() - started, refined=refined, cpu_time_s=time.process_time() - cpu_started,
     )
 
 
