@@ -300,13 +300,17 @@ def collocate(
     plan_power = n * np.asarray(plan.voltage_V)[point_steps] * np.asarray(plan.current_A)[point_steps]
     opti.set_initial(slack, (np.maximum(plan_power, 0.0) if objective == "energy_drawn" else plan_power)[None, :])
     opti.set_initial(start_slack, max(n * float(plan.voltage_V[0]) * float(plan.current_A[0]), 0.0) if len(plan.voltage_V) else 0.0)
-    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": print_level, "ipopt.sb": "yes"},
-                {"tol": tolerance, "max_iter": max_iterations, "max_cpu_time": max_seconds,
-                 "mu_strategy": "monotone", "mu_init": 1e-3,
-                 **(ipopt_options or {})})
+    # IPOPT (MUMPS, exact Hessian by CasADi's AD): a monotone barrier from a small mu keeps the
+    # warm start from the DP plan (the default mu 0.1 pushes it far into the interior first);
+    # each re-solve with smaller smoothing is warm-started in the primal and dual variables
+    plugin = {"print_time": False, "ipopt.print_level": print_level, "ipopt.sb": "yes"}
+    options = {"tol": tolerance, "max_iter": max_iterations, "max_cpu_time": max_seconds,
+               "mu_strategy": "monotone", "mu_init": 1e-5, **(ipopt_options or {})}
+    opti.solver("ipopt", plugin, options)
     eps, dlt = smoothing
     refined: list[dict[str, float]] = []
     result = None
+    iterations = 0
     for level in range(refinements + 1):
         opti.set_value(eps_v, eps)
         opti.set_value(delta, dlt)
@@ -317,12 +321,18 @@ def collocate(
             solution = opti.debug
             success = False
         stats = opti.stats()
-        refined.append({"eps_V": eps, "delta": dlt, key: float(solution.value(states[3, count])), "success": success})
+        iterations += int(stats.get("iter_count", 0))
+        refined.append({"eps_V": eps, "delta": dlt, key: float(solution.value(states[3, count])), "success": success,
+                        "iterations": int(stats.get("iter_count", 0))})
         if level == 0 or success:
             result = (solution, success, str(stats.get("return_status")), stats, (eps, dlt))
         if not success:
             break
         opti.set_initial(solution.value_variables())
+        opti.set_initial(opti.lam_g, solution.value(opti.lam_g))
+        if level == 0:
+            opti.solver("ipopt", plugin, {**options, "warm_start_init_point": "yes", "mu_init": 1e-7,
+                                          "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9})
         eps, dlt = eps / 10.0, dlt / 10.0
     solution, success, status, stats, used = result
     first = np.atleast_2d(np.asarray(solution.value(start_nodes)))
@@ -341,7 +351,7 @@ def collocate(
         energy_drawn_J=float(final[3]) if objective == "energy_drawn" else energy_drawn,
         energy_J=energy if objective == "energy_drawn" else float(final[3]), crossing_time_s=float(final[0]),
         time_s=time_s, position_m=position_m, speed_mps=speed_mps, current_A=current_A, voltage_V=voltage_V,
-        intervals=int(count + first_count), smoothing=used, iterations=int(stats.get("iter_count", 0)),
+        intervals=int(count + first_count), smoothing=used, iterations=iterations,
         solve_time_s=time.perf_counter() - started, refined=refined, cpu_time_s=time.process_time() - cpu_started,
     )
 
