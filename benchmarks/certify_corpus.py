@@ -70,7 +70,7 @@ def line(row: dict) -> str:
         return "–" if value is None else f"{value:.4f}"
 
     def share(value):
-        return "–" if value is None else f"{100 * value:+.2f} %"
+        return "–" if value is None else f"{100 * value:.2f} %"
 
     return (f"| {row['case']} | {joules(row['dp_J'])} | {share(row['grid_convergence'])} | {joules(row['collocation_J'])} | "
             f"{row['status']} ({row['iterations']}) | {share(row['gap'])} | {joules(row['tracked_J'])} | "

@@ -47,6 +47,15 @@ COLLOCATION_MAX_M = 60.0
 """Longest road certified by collocation [m]; longer ones are long routes (module doc)."""
 
 
+GRID_TOLERANCE = 0.005
+"""Largest change of the DP under grid refinement that certifies it (relative)."""
+FINER_SPEED_STEP_FACTOR = 4
+"""Where the planning grid's refinement changes the DP by more than :data:`GRID_TOLERANCE`, the
+certified optimum re-plans once with the speed step divided by this (docs/optimum.md: at the
+corpus's heavy robots on steep ditches the DP at dv 0.02 m/s is 0.5-1 % high, at 0.005 m/s it
+converges in the position step and meets the collocation within 0.1 %)."""
+
+
 class OptimumSettings(Settings):
     """``[schemes.optimum]``: what the optimum minimises, how it may end and how it is certified
     (its grid is the scenario's ``[planning]``)."""
@@ -101,6 +110,18 @@ def _relative(a: float | None, b: float | None) -> float | None:
     return float(abs(a - b) / abs(b))
 
 
+def _refine(scenario: Scenario, road: Terrain, settings: OptimumSettings, plan: OptimalCrossing, key: str,
+            dx_m: float, dv_mps: float) -> tuple[dict[str, float | None], float]:
+    """The DP's value on its grid and with the position step and the speed step each halved on
+    its own, and the larger relative change."""
+    value = getattr(plan, key)
+    refinement: dict[str, float | None] = {"dp_J": value}
+    for label, dx, dv in (("dx_halved_J", dx_m / 2, dv_mps), ("dv_halved_J", dx_m, dv_mps / 2)):
+        finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
+        refinement[label] = getattr(finer, key) if finer.feasible else None
+    return refinement, max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J"))
+
+
 def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> CertifiedOptimum:
     """The optimum of the scenario (its road unless ``terrain``), certified as the module says."""
     settings = settings_of(scenario)
@@ -115,14 +136,23 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
             ["a plan with a run-up is certified by the grid refinement only"] if plan.feasible else [])
         return CertifiedOptimum(plan, dataclasses.replace(base, optimum={**base.optimum, "certified": False,
                                                                            "notes": base.optimum["notes"] + note}))
-    value = getattr(plan, key)
-    refinement = {"dp_J": value}
-    for label, dx, dv in (("dx_halved_J", planning.dx_m / 2, planning.dv_mps), ("dv_halved_J", planning.dx_m, planning.dv_mps / 2)):
-        finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
-        refinement[label] = getattr(finer, key) if finer.feasible else None
-    convergence = max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J"))
+    dx_m, dv_mps = planning.dx_m, planning.dv_mps
+    refinement, convergence = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
     if road.finish_m > COLLOCATION_MAX_M:
         return _long_route(scenario, road, plan, base, refinement, convergence, key)
+    grid_note: list[str] = []
+    if convergence > GRID_TOLERANCE:
+        # the speed step too coarse for this road: halving the position step at it accumulates
+        # more of the cost-to-go's interpolation loss (docs/optimum.md); re-plan at a finer one
+        finer_dv = dv_mps / FINER_SPEED_STEP_FACTOR
+        finer = _dp(scenario, road, settings, dx_m, finer_dv, plan.time_multiplier)
+        if finer.feasible:
+            grid_note = [f"the planning grid's refinement changed the DP by {convergence:.2%}: re-planned at "
+                         f"dv {finer_dv:g} m/s"]
+            plan, dv_mps = finer, finer_dv
+            base = summarize_optimum(plan, scenario.robot.motor_count, scenario.simulation.speed_limit_mps, road)
+            refinement, convergence = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
+    value = getattr(plan, key)
     collocation = collocate(scenario.robot, road, plan, scenario.simulation.window, scenario.simulation.speed_limit_mps,
                             settings.objective, settings.collocation_mesh_factor,
                             traction_margin=scenario.planning.traction_margin)
@@ -139,7 +169,7 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     colloc_value = getattr(collocation, key) if collocation.success else None
     gap = _relative(colloc_value, value)
     best_tracked = min(tracked_energy.values()) if tracked_energy else None
-    certified = bool(collocation.success and gap is not None and gap <= 0.01 and convergence <= 0.005
+    certified = bool(collocation.success and gap is not None and gap <= 0.01 and convergence <= GRID_TOLERANCE
                      and best_tracked is not None and _relative(best_tracked, value) <= 0.02)
     if collocation.success:
         reported, energy_drawn, energy, crossing = "collocation", collocation.energy_drawn_J, collocation.energy_J, collocation.crossing_time_s
@@ -153,7 +183,8 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
         "certified": certified,
         "reported": reported,
         "dynamic_programming": {**refinement, "crossing_time_s": plan.crossing_time_s,
-                                "grid_convergence_relative": convergence},
+                                "grid_convergence_relative": convergence, "dx_m": dx_m, "dv_mps": dv_mps},
+        "notes": base.optimum["notes"] + grid_note,
         "collocation": {"success": collocation.success, "status": collocation.status, key: colloc_value,
                         "crossing_time_s": collocation.crossing_time_s, "intervals": collocation.intervals,
                         "smoothing_levels": collocation.refined, "solve_time_s": collocation.solve_time_s},

@@ -26,6 +26,23 @@ smoothed (``sqrt(V^2 + eps^2)``, ``(sqrt((z+1)^2 + d^2) - sqrt((z-1)^2 + d^2)) /
 solve is repeated with the smoothing divided by ten to show that the optimum does not depend on
 it. The initial guess is the DP's plan.
 
+How the NLP is posed so that IPOPT converges on long and stepped roads (before, it stopped at its
+iteration limit on ISO-rough, hilly and stepped profiles, 540-2100 intervals):
+
+* **residuals scaled**: each collocation equation ``d(state)/dx = rate / v`` is multiplied by
+  ``v / h`` (bilinear in the speed, not singular where a plan creeps to an edge at a few mm/s) and
+  divided by its row's nominal rate; the current's row is multiplied by ``L`` (volts: the
+  armature's time constant ``L / R`` is 0.5 ms, so ``dI/dt`` residuals were 1e3 times the others);
+* **variables scaled** (``Opti.set_linear_scale``): motor speed by the gear ratio over the wheel
+  radius, time by the plan's crossing time, energy by the plan's energy, slack by their ratio;
+* **a consistent warm start**: the first step at the constant acceleration that reaches the plan's
+  speed (its nodes and collocation points), the energy at the plan's cumulative step energies and
+  the slack at the plan's power drawn (the initial infeasibility fell from about 60 to about 1);
+* **a monotone barrier from mu = 1e-5** (IPOPT's adaptive default from 0.1 threw the warm start
+  away: on a staircase it went to 18 J from 2.7 J and wandered for 1000 iterations), the exact
+  Hessian by CasADi's AD, MUMPS, ``tol`` 1e-8 (unchanged); the smoothing re-solve is
+  warm-started in the primal and dual variables.
+
 On a slip ground each interval takes the rolling resistance of the ground at its middle, and the
 tangential force the motion needs of a driven wheel, ``F = (W/n)(f cos(a) s(v) + sin(a)) + m_v dv/dt``,
 is bounded at every collocation point by the interval's traction ``(1 - margin) mu_peak N_d``
