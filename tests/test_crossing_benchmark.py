@@ -31,11 +31,12 @@ def check(rows):
 
 def test_economic_mpc_near_the_certified_optimum_on_unseen_roads():
     # two short-window entries, one a heavier robot whose climb is steeper than its stall gradeability,
-    # and a -43 deg drop into a 5.7 deg climb ridden at the speed limit, where a command held for a
-    # control period spans three grid steps (it was once ridden past the limit and braked by plugging:
-    # 3.007 m/s, 1.47x the optimum); the rough profiles' certification takes 30-40 s of CPU each: they
-    # are the slow test's
-    chosen = {"staircase-up-1-nominal", "momentum-climb-1-m8", "ditch-1-nominal"}
+    # and a rough ditch whose drop is ridden at the speed limit, where a command held for a control
+    # period spans three grid steps (the smooth ditch-1-nominal was once ridden past the limit that
+    # way and braked by plugging: 3.007 m/s, 1.47x the optimum; its optimum is not certified now: its
+    # plans tracked in the plant exceed the limit by a few mm/s or cross 2.7 % above it); the longer
+    # rough profiles are the slow test's
+    chosen = {"staircase-up-1-nominal", "momentum-climb-1-m8", "rough-ditch-2-f0.04"}
     cases = [(entry.id, entry.scenario()) for entry in corpus() if entry.id in chosen]
     assert len(cases) == len(chosen)
     cases += [(f"ditch {d:g}/{u:g}", Scenario().with_changes(terrain=TerrainSpec(downhill_deg=d, uphill_deg=u)))

@@ -164,8 +164,9 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
         current = 0.5 * (collocation.current_A[keep[:-1]] + collocation.current_A[keep[1:]])
         tracked["collocation_plan"] = _track(scenario, road, "optimum_collocation_tracked", positions,
                                              collocation.speed_mps[keep], collocation.voltage_V[step], current)
+    # a demonstrated crossing (an upper bound) keeps every limit: a tracked plan over the speed limit is none
     tracked_energy = {name: (run.energy_drawn_to_cross_J if drawn_only else run.energy_to_cross_J)
-                      for name, run in tracked.items() if run.crossed}
+                      for name, run in tracked.items() if run.crossed and not run.speed_limit_broken}
     colloc_value = getattr(collocation, key) if collocation.success else None
     gap = _relative(colloc_value, value)
     best_tracked = min(tracked_energy.values()) if tracked_energy else None
