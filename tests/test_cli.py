@@ -154,6 +154,14 @@ def test_schedule_export_and_replay_through_the_cli(tmp_path):
     assert bad.returncode == 2 and "is not one of" in bad.stderr
 
 
+def test_schedule_with_its_robustness_table_through_the_cli(tmp_path):
+    # the replay on varied robots beside the closed loop (the default): once shadowed by the
+    # `robustness` command's own name and ended in an internal error
+    result = cli("schedule", "--from", "pid_voltage_tuned", "--output", str(tmp_path), "-q")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "schedule_pid_voltage_tuned_robustness.json").exists()
+
+
 def test_rig_preset_sets_duty_cycle_and_stretch(tmp_path):
     result = cli("run", "--rig", "rig-47-13", "--scheme", "open_loop_voltage", "--output", str(tmp_path), "-q", "--no-figures")
     assert result.returncode == 0, result.stderr

@@ -79,7 +79,7 @@ from offroad_mpc.studies.fit import METRICS, case_label, fits_from_rows, horizon
 from offroad_mpc.studies.horizon import horizon_study
 from offroad_mpc.studies.pid_tuning import OBJECTIVE, search_gains, write_record
 from offroad_mpc.studies.schedule_robustness import markdown as robustness_markdown
-from offroad_mpc.studies.schedule_robustness import robustness
+from offroad_mpc.studies.schedule_robustness import robustness as schedule_robustness
 from offroad_mpc.studies.slope_grid import check, slope_grid
 from offroad_mpc.studies.slope_grid import markdown as slope_grid_markdown
 from offroad_mpc.studies.store import ResultStore
@@ -482,7 +482,7 @@ def schedule(
     if robustness_check:
         with progress_bar(console, "robustness", "robots", quiet) as progress:
             task = progress.add_task("r", total=None)
-            rows = robustness(scenario, made, encoder_resolution, progress=reporter(progress, task))
+            rows = schedule_robustness(scenario, made, encoder_resolution, progress=reporter(progress, task))
     stem = f"schedule_{source}"
     with OutputUnit(output, stem) as unit:
         made.write(unit.staging, stem)
