@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import socket
 import sqlite3
@@ -93,7 +94,7 @@ WORKER_SCRIPT = textwrap.dedent("""
     from offroad_mpc.core.workers import resilient_map
 
     def nap(seconds):
-        print(os.getpid(), flush=True)
+        print(f"worker {os.getpid()}", flush=True)
         time.sleep(seconds)
         return seconds
 
@@ -120,7 +121,14 @@ def test_killing_the_main_process_stops_its_workers(tmp_path):
     try:
         first = process.stdout.readline().split()
         assert first[0] == "main"
-        workers = [int(process.stdout.readline()) for _ in range(2)]
+        # the two workers write to one pipe: their lines can interleave ("worker 12worker 34\n\n"),
+        # so the pids are read from the text, not one per line
+        seen = ""
+        while len(re.findall(r"worker (\d+)", seen)) < 2:
+            line = process.stdout.readline()
+            assert line, f"the script ended before both workers started: {seen!r}"
+            seen += line
+        workers = [int(pid) for pid in re.findall(r"worker (\d+)", seen)]
         assert all(_alive(pid) for pid in workers)
         process.kill()
         process.wait(timeout=10)
