@@ -562,8 +562,7 @@ class EconomicMPC(Controller):
             # steps: the step is planned to the node nearest to where the period ends, over that
             # stretch's mean slope (its elevation change exact), not to the next node
             ds = road.position_m[held] - x
-            rise = road.elevation_m[held] - np.interp(x, road.position_m, road.elevation_m)
-            slope = math.asin(float(np.clip(rise / ds, -1.0, 1.0)))
+            slope = road.mean_slope_rad(x, road.position_m[held])
             j = held
         ground = (peaks[step], rollings[step], road.curve_table()[step])
         load, static, grip = self.planner.step_limits(slope, *ground)
@@ -659,14 +658,12 @@ class EconomicMPC(Controller):
             ends.append(reach)
         c = self._constants
         w = c[tr.C_RATIO] * v
-        elevation = road.elevation_m
-        start = np.interp(x, positions, elevation)
         lowest, highest = -np.inf, np.inf
         for end in ends:
             stretch = end - x
             if stretch <= 1e-9:
                 continue
-            slope = math.asin(float(np.clip((np.interp(end, positions, elevation) - start) / stretch, -1.0, 1.0)))
+            slope = road.mean_slope_rad(x, end)
             load = tr.load_torque(c, slope, float(ground[1]))
             low = float(np.interp(end, positions, value.low_speed))
             high = float(np.interp(end, positions, value.high_speed))

@@ -114,6 +114,12 @@ class Road:
         """Elevation at the nodes, relative to the first, from the steps' slopes [m]."""
         return np.concatenate([[0.0], np.cumsum(self.steps_m * np.sin(self.slope_rad))])
 
+    def mean_slope_rad(self, start_m: float, end_m: float) -> float:
+        """The mean slope of the stretch ``[start_m, end_m]``, ``asin(rise / length)`` [rad]: a step
+        over it on that slope has the stretch's elevation change exactly."""
+        rise = np.interp(end_m, self.position_m, self.elevation_m) - np.interp(start_m, self.position_m, self.elevation_m)
+        return math.asin(float(np.clip(rise / (end_m - start_m), -1.0, 1.0)))
+
     def grounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(peak_friction, rolling_resistance)`` per step, the defaults filled in."""
         n = len(self.slope_rad)
