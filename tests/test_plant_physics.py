@@ -14,7 +14,7 @@ from offroad_mpc.control.controllers import ConstantCommand, SpeedPID
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.terrain import Terrain
 from offroad_mpc.physics import laws
-from offroad_mpc.physics.plant import Converter, Plant
+from offroad_mpc.physics.plant import Converter, Plant, band_depth
 from offroad_mpc.physics.radau import integrate_fast, integrate_reference
 from offroad_mpc.sim.metrics import energy_balance, signals
 from offroad_mpc.sim.simulate import simulate
@@ -258,3 +258,46 @@ def test_a_sub_step_outside_the_bands_has_exact_energies():
     ratio = params.wheel_radius_m / params.gear_ratio
     grade = laws.grade_force_N(params.weight_N / params.motor_count, math.sin(math.radians(-20.0)))
     assert energies[7] == pytest.approx(integral(lambda w, i: grade * ratio * w), rel=1e-10)
+
+
+def test_a_sub_step_across_the_brush_band_is_resolved_by_its_band_steps():
+    # against scipy: a reversal at the voltage limit drives the current through the brush band
+    # (|I| < 0.05 A, the drop linear in I) 13 us into the sub-step; DOP853 at rtol 1e-12 on the
+    # augmented system (the state and the power terms; the band's edges resolved by max_step)
+    from scipy.integrate import solve_ivp
+
+    from offroad_mpc.physics.log_layout import ENERGY_TERMS
+
+    params = RobotParams(mass_kg=2.0, armature_inductance_H=7e-4, armature_resistance_ohm=0.86,
+                         torque_constant_Nm_per_A=0.019)
+    plant = Plant(params, Terrain.from_segments([(5.0, 0.0)]))
+    voltage = -params.voltage_limit_V
+    start = np.array([1.0, 40.0, 0.5, 0.0])
+    h = plant.step_s
+
+    def rhs(t, y):
+        return np.concatenate([plant.derivatives(t, y[:3], voltage), plant.power_terms(t, y[:3], voltage)])
+
+    reference = solve_ivp(rhs, (0.0, h), np.concatenate([start[:3], np.zeros(len(ENERGY_TERMS))]), method="DOP853",
+                          rtol=1e-12, atol=1e-15, max_step=h / 4096).y[:, -1]
+
+    def one_sub_step(depth):
+        plant.band_depth = depth
+        state, log, energies = start.copy(), plant.new_log(2), np.zeros(len(ENERGY_TERMS))
+        plant.advance(state, 0.0, Converter.VOLTAGE, voltage, 1, log, 1, energies)
+        stored = laws.kinetic_energy_J(params.effective_inertia_kg_m2, state[1]) + laws.magnetic_energy_J(
+            params.armature_inductance_H, state[2])
+        initial = laws.kinetic_energy_J(params.effective_inertia_kg_m2, start[1]) + laws.magnetic_energy_J(
+            params.armature_inductance_H, start[2])
+        ledger = energies[0] - sum(energies[2:8]) - (stored - initial)  # the level road: no grade work
+        return state, energies, ledger
+
+    state, energies, ledger = one_sub_step(band_depth(params, plant.terrain, h))
+    _, coarse, coarse_ledger = one_sub_step(0)  # no band steps: the kinks inside one ETD2RK step
+    assert reference[2] < -params.brush_current_band_A  # the current did cross the band
+    scale = abs(reference[3])  # the sub-step's electrical input
+    assert abs(ledger) <= 1e-6 * scale < 1e-3 * abs(coarse_ledger)
+    for term in (0, 2, 3, 4):  # electrical input, copper, brush and damping losses
+        assert abs(energies[term] - reference[3 + term]) <= 1e-4 * scale, (ENERGY_TERMS[term], energies[term])
+    assert abs(coarse[0] - reference[3]) > 100 * abs(energies[0] - reference[3])  # the band steps matter
+    assert state[:3] == pytest.approx(reference[:3], rel=1e-4)

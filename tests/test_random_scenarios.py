@@ -2,7 +2,8 @@
 energy ledger closes to 1e-6, and every summary flag agrees with the numbers it summarises.
 
 The default suite draws 20 scenarios, each with one scheme drawn from the quick ones; the slow
-suite draws 200 scenarios, each run with every scheme and the optimum.
+suite draws 200 scenarios, each run with every scheme (the MPCs included, ledger asserted for each)
+and the optimum.
 """
 
 from __future__ import annotations
@@ -85,6 +86,8 @@ def test_a_random_scenario_closes_its_energy_ledger(scenario, scheme):
 @settings(max_examples=200, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario=scenarios())
 def test_random_scenarios_with_every_scheme_and_the_optimum(scenario):
-    for scheme in SCHEMES:
-        check_record(run_scheme(scenario, scheme).summary.to_record(), scenario.simulation, simulated=True)
+    for scheme in SCHEMES:  # the MPCs included: their plant is the same kernel, whatever the commands
+        summary = run_scheme(scenario, scheme).summary
+        check_record(summary.to_record(), scenario.simulation, simulated=True)
+        assert summary.energy_balance_residual <= LEDGER_TOLERANCE, (scheme, summary.energy_balance_residual)
     check_record(run_optimum(scenario)[1].to_record(), scenario.simulation, simulated=False)

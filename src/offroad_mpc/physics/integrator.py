@@ -254,8 +254,8 @@ def etd_step(
     outside the current and speed bands (:func:`constant_remainder`), the step is the exact affine
     solution and its energies are integrated exactly (:func:`exact_energies`, ``spread``: the
     sub-step's :func:`offroad_mpc.physics.plant.Plant` second-moment propagator); elsewhere by
-    Simpson's rule with the ETD1 midpoint. Returns the new (x, w, I) and the road coordinate at the
-    predictor (for edge detection).
+    Simpson's rule with the ETD1 midpoint. Returns the new (x, w, I), the road coordinate at the
+    predictor (for edge detection) and the ETD2RK correction of (w, I) over the ETD1 predictor.
     """
     coordinate = p[P_VNOM] * t if time_indexed else x
     n1w = nw0
@@ -270,7 +270,7 @@ def etd_step(
     nx, nw, ni = _matvec_add(phi2, 0.0, n2w - n1w, n2i - n1i, ax, aw, ai)
     if n2w == n1w and n2i == n1i and constant_remainder(p, w, current, nw, ni):
         exact_energies(h, phi1, spread, p, edges, sines, cosines, coordinate, w, current, voltage, n1w, n1i, energies)
-        return nx, nw, ni, coordinate_a
+        return nx, nw, ni, coordinate_a, 0.0, 0.0
     powers(p, edges, sines, cosines, coordinate, w, current, voltage, p_start)
     coordinate_m = p[P_VNOM] * (t + 0.5 * h) if time_indexed else mx
     powers(p, edges, sines, cosines, coordinate_m, mw, mi, voltage, p_mid)
@@ -278,13 +278,17 @@ def etd_step(
     powers(p, edges, sines, cosines, coordinate_e, nw, ni, voltage, p_end)
     for j in range(N_ENERGIES):
         energies[j] += h / 6.0 * (p_start[j] + 4.0 * p_mid[j] + p_end[j])
-    return nx, nw, ni, coordinate_a
+    return nx, nw, ni, coordinate_a, nw - aw, ni - ai
 
 
-REFINE = 64
+REFINE_LEVEL = 6
+"""Halvings from the sub-step to the refinement micro-step (:data:`REFINE`)."""
+REFINE = 1 << REFINE_LEVEL
 """A sub-step whose predictor crosses a slope edge is redone in this many micro-steps, and a
 micro-step that still crosses it in as many nano-steps: the jump of the load torque at the edge
 costs 1/4096 of the first-order error it would otherwise."""
+NANO_LEVEL = 2 * REFINE_LEVEL
+"""Halvings from the sub-step to the nano-step."""
 NANO_CROSSINGS = 4
 """Micro-steps per converter period refined into nano-steps. A robot that passes an edge needs one
 or two; one held on an edge (a stall at the foot of a climb: pushed up on the flat, rolled back on
@@ -295,13 +299,16 @@ cancel). Further crossings in the period keep the 1/64 micro-step resolution."""
 
 @njit(cache=True)
 def refined_step(
-    h, fine_props, nano_props, spreads, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
+    h, ladder, spreads, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
     energies, p_start, p_mid, p_end, trial, nano_budget,
 ):
     """A sub-step that crosses a slope edge, in REFINE micro-steps; a micro-step that still
     crosses one is itself redone in REFINE nano-steps (the load torque jumps at the edge), up to
-    ``nano_budget`` of them. Returns the state and the number of micro-steps nano-refined."""
+    ``nano_budget`` of them (``ladder``, ``spreads``: the propagators by halving level, as
+    :func:`band_step`). Returns the state and the number of micro-steps nano-refined."""
     nano_used = 0
+    fine_props = ladder[REFINE_LEVEL]
+    nano_props = ladder[NANO_LEVEL]
     hf = h / REFINE
     hn = hf / REFINE
     for m in range(REFINE):
@@ -310,8 +317,8 @@ def refined_step(
         nw0, _, _ = nonlinear(p, edges, sines, cosines, cm, w, current, 0.0)
         for j in range(N_ENERGIES):
             trial[j] = energies[j]
-        nx, nw, ni, ca = etd_step(
-            hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4], spreads[1],
+        nx, nw, ni, ca, _, _ = etd_step(
+            hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4], spreads[REFINE_LEVEL],
             p, edges, sines, cosines, time_indexed, tm, x, w, current, voltage, nw0,
             trial, p_start, p_mid, p_end,
         )
@@ -321,8 +328,8 @@ def refined_step(
                 tq = tm + q * hn
                 cq = p[P_VNOM] * tq if time_indexed else x
                 qw0, _, _ = nonlinear(p, edges, sines, cosines, cq, w, current, 0.0)
-                x, w, current, _ = etd_step(
-                    hn, nano_props[0], nano_props[1], nano_props[2], nano_props[3], nano_props[4], spreads[2],
+                x, w, current, _, _, _ = etd_step(
+                    hn, nano_props[0], nano_props[1], nano_props[2], nano_props[3], nano_props[4], spreads[NANO_LEVEL],
                     p, edges, sines, cosines, time_indexed, tq, x, w, current, voltage, qw0,
                     energies, p_start, p_mid, p_end,
                 )
@@ -341,64 +348,62 @@ embedded error estimate) exceeds this fraction of the energy that flows in the s
 
 
 @njit(cache=True)
-def band_step_needed(p, phi0, phi1, h, x, w, current, voltage, n_w, w_end, current_end) -> bool:
-    """Whether a sub-step that touches the current or the speed band needs band steps: it crosses
-    a band's edge (the remainder has a kink there), or the ETD2RK correction over the ETD1
-    predictor (the standard embedded estimate of the ETD1 error, of order ``h^2``) carries more
-    energy, ``|J_eff w dw| + |L I dI|``, than :data:`BAND_TOLERANCE` of the sub-step's flow
-    ``(|V I| + R I^2 + b w^2) h``. A robot at rest or holding still inside the speed band sits at a
-    fixed point, which every ETD method integrates exactly: no band steps there."""
+def band_step_needed(p, h, w, current, voltage, w_end, current_end, correction_w, correction_i) -> bool:
+    """Whether a step that touches the current or the speed band needs halving: it crosses a band's
+    edge (the remainder has a kink there), or its ETD2RK correction over the ETD1 predictor
+    (``correction_w``, ``correction_i``: the standard embedded estimate of the ETD1 error, of
+    order ``h^2``) carries more energy, ``|J_eff w dw| + |L I dI|``, than :data:`BAND_TOLERANCE`
+    of the step's flow ``(|V I| + R I^2 + b w^2) h``. A robot at rest or holding still inside the
+    speed band sits at a fixed point, which every ETD method integrates exactly: no halving there."""
     speed_band = p[P_VEPS] / p[P_R_OVER_I]
     if band_zone(current, p[P_IBAND]) != band_zone(current_end, p[P_IBAND]):
         return True
     if band_zone(w, speed_band) != band_zone(w_end, speed_band):
         return True
-    n_i = laws.net_armature_voltage_V(voltage, current, p[P_BRUSH], p[P_IBAND]) / p[P_L]
-    predictor_w = phi0[1, 0] * x + phi0[1, 1] * w + phi0[1, 2] * current + phi1[1, 1] * n_w + phi1[1, 2] * n_i
-    predictor_i = phi0[2, 0] * x + phi0[2, 1] * w + phi0[2, 2] * current + phi1[2, 1] * n_w + phi1[2, 2] * n_i
-    correction = abs(p[P_J] * w_end * (w_end - predictor_w)) + abs(p[P_L] * current_end * (current_end - predictor_i))
+    correction = abs(p[P_J] * w_end * correction_w) + abs(p[P_L] * current_end * correction_i)
     flow = (abs(voltage * current) + p[P_R] * current * current + p[P_B] * w * w) * h
     return correction > BAND_TOLERANCE * flow
 
 
 @njit(cache=True)
 def band_step(
-    h, count, props, spread, fine_count, fine_props, fine_spread, p, edges, sines, cosines, time_indexed,
+    h, ladder, spreads, depth, p, edges, sines, cosines, time_indexed,
     t, x, w, current, voltage, energies, p_start, p_mid, p_end, trial,
 ):
-    """A sub-step that starts, ends or passes inside the brush current band or the rolling speed
-    band, in ``count`` band steps of ``h`` (:func:`offroad_mpc.physics.plant.band_substeps`): inside
-    a band the regularised sign is linear with a slope the explicit remainder must resolve. A band
-    step that crosses a band's edge (the remainder's slope jumps there) is redone in ``fine_count``
-    steps of the refinement micro-step (``fine_props``, ``fine_spread``). Returns the state."""
-    speed_band = p[P_VEPS] / p[P_R_OVER_I]
-    for m in range(count):
-        tm = t + m * h
-        cm = p[P_VNOM] * tm if time_indexed else x
-        nw0, _, _ = nonlinear(p, edges, sines, cosines, cm, w, current, 0.0)
+    """A sub-step of ``h`` that touches the brush current band or the rolling speed band, redone in
+    dyadic steps: a step of ``h / 2^level`` is halved while it crosses a band's edge (the remainder
+    has a kink there) or its ETD2RK correction is large (:func:`band_step_needed`: inside a band the
+    regularised sign is linear with a slope the explicit remainder must resolve), down to
+    ``h / 2^depth`` (:func:`offroad_mpc.physics.plant.band_depth`); a step that passes is taken and
+    the next one is doubled again where the dyadic grid allows. Only the stretch around an edge
+    crossing is resolved finely: about two steps per level instead of ``2^depth`` uniform ones.
+    ``ladder[level]``, ``spreads[level]``: the propagators of ``h / 2^level``. Returns the state."""
+    finest = 1 << depth
+    position = 0
+    level = 1
+    while position < finest:
+        span = 1 << (depth - level)
+        hl = h / (1 << level)
+        tl = t + position * (h / finest)
+        cl = p[P_VNOM] * tl if time_indexed else x
+        nw0, _, _ = nonlinear(p, edges, sines, cosines, cl, w, current, 0.0)
         for j in range(N_ENERGIES):
             trial[j] = energies[j]
-        nx, nw, ni, _ = etd_step(
-            h, props[0], props[1], props[2], props[3], props[4], spread, p, edges, sines, cosines,
-            time_indexed, tm, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
+        stack = ladder[level]
+        nx, nw, ni, _, correction_w, correction_i = etd_step(
+            hl, stack[0], stack[1], stack[2], stack[3], stack[4], spreads[level], p, edges, sines, cosines,
+            time_indexed, tl, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
         )
-        fine = fine_count > 1 and (band_zone(current, p[P_IBAND]) != band_zone(ni, p[P_IBAND])
-                                   or band_zone(w, speed_band) != band_zone(nw, speed_band))
-        if fine:  # the step crosses a band's edge, where the remainder has a kink: resolve it
-            hf = h / fine_count
-            for q in range(fine_count):
-                tq = tm + q * hf
-                cq = p[P_VNOM] * tq if time_indexed else x
-                qw0, _, _ = nonlinear(p, edges, sines, cosines, cq, w, current, 0.0)
-                x, w, current, _ = etd_step(
-                    hf, fine_props[0], fine_props[1], fine_props[2], fine_props[3], fine_props[4], fine_spread,
-                    p, edges, sines, cosines, time_indexed, tq, x, w, current, voltage, qw0,
-                    energies, p_start, p_mid, p_end,
-                )
-        else:
-            for j in range(N_ENERGIES):
-                energies[j] = trial[j]
-            x, w, current = nx, nw, ni
+        if level < depth and not constant_remainder(p, w, current, nw, ni) and band_step_needed(
+                p, hl, w, current, voltage, nw, ni, correction_w, correction_i):
+            level += 1
+            continue
+        for j in range(N_ENERGIES):
+            energies[j] = trial[j]
+        x, w, current = nx, nw, ni
+        position += span
+        if level > 1 and position % (2 * span) == 0:
+            level -= 1
     return x, w, current
 
 
@@ -433,16 +438,16 @@ def converter_output(p, effective: float, current: float) -> tuple:
 
 @njit(cache=True)
 def advance(
-    state, t0, n_sub, h, props, fine_props, nano_props, band_props, band_count, spreads,
+    state, t0, n_sub, h, ladder, spreads, band_depth,
     p, edges, sines, cosines, time_indexed, mode, command, log, row, energies,
 ):
     """Integrate ``n_sub`` sub-steps of length ``h`` with the converter command held.
 
-    ``props`` and ``fine_props`` stack (exp(hA), h phi1, h phi2, exp(hA/2), h/2 phi1(hA/2)) for the
-    sub-step and for the refinement micro-step, ``band_props`` for the band step (a sub-step that
-    touches the current or the speed band is redone in ``band_count`` of them, :func:`band_step`);
-    ``spreads`` the second-moment propagators of :func:`exact_energies` for the sub-, micro-,
-    nano- and band step. ``state`` (x, w, I) and ``energies`` (cumulative,
+    ``ladder[level]`` stacks (exp(hA), h phi1, h phi2, exp(hA/2), h/2 phi1(hA/2)) for the step
+    ``h / 2^level`` and ``spreads[level]`` its second-moment propagator of :func:`exact_energies`
+    (level 0: the sub-step; :data:`REFINE_LEVEL`, :data:`NANO_LEVEL`: the refinement micro- and
+    nano-step; down to ``band_depth``: the band steps of :func:`band_step`, none when it is 0).
+    ``state`` (x, w, I) and ``energies`` (cumulative,
     one motor) are updated in place; one log row per sub-step is written from ``row`` on (the
     state at the end of the sub-step). Returns the time spent at a converter limit [s].
     """
@@ -455,6 +460,7 @@ def advance(
     p_end = np.empty(N_ENERGIES)
     trial = np.empty(N_ENERGIES)
     nano_budget = NANO_CROSSINGS
+    props = ladder[0]
     phi0 = props[0]
     phi1 = props[1]
     for k in range(n_sub):
@@ -475,21 +481,20 @@ def advance(
             saturated = saturated or clipped
         for j in range(N_ENERGIES):
             trial[j] = energies[j]
-        nx, nw, ni, coordinate_a = etd_step(
+        nx, nw, ni, coordinate_a, correction_w, correction_i = etd_step(
             h, props[0], props[1], props[2], props[3], props[4], spreads[0], p, edges, sines, cosines,
             time_indexed, t, x, w, current, voltage, nw0, trial, p_start, p_mid, p_end,
         )
-        if segment_of(edges, coordinate_a) == segment_of(edges, coordinate) and band_count > 1 and (
+        if segment_of(edges, coordinate_a) == segment_of(edges, coordinate) and band_depth > 0 and (
                 not constant_remainder(p, w, current, nw, ni)) and band_step_needed(
-                    p, phi0, phi1, h, x, w, current, voltage, nw0, nw, ni):
+                    p, h, w, current, voltage, nw, ni, correction_w, correction_i):
             x, w, current = band_step(
-                h / band_count, band_count, band_props, spreads[3], REFINE // band_count, fine_props, spreads[1],
-                p, edges, sines, cosines, time_indexed, t, x, w, current, voltage, energies, p_start, p_mid, p_end,
-                trial,
+                h, ladder, spreads, band_depth, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
+                energies, p_start, p_mid, p_end, trial,
             )
         elif segment_of(edges, coordinate_a) != segment_of(edges, coordinate):
             x, w, current, nano_used = refined_step(
-                h, fine_props, nano_props, spreads, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
+                h, ladder, spreads, p, edges, sines, cosines, time_indexed, t, x, w, current, voltage,
                 energies, p_start, p_mid, p_end, trial, nano_budget,
             )
             nano_budget -= nano_used

@@ -53,6 +53,8 @@ DEFAULT_STEP_S = SimulationSettings().integration_step_s
 
 _SLIP_CACHES: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 """The slip kernel's propagator caches by (parameters, step, grids): a plant is built per run."""
+_LADDERS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+"""The rigid kernel's propagator ladders by (linear part, step, levels): a plant is built per run."""
 
 
 def integration_step_s(params: RobotParams, requested_s: float = DEFAULT_STEP_S) -> float:
@@ -71,7 +73,7 @@ def integration_step_s(params: RobotParams, requested_s: float = DEFAULT_STEP_S)
 
 
 BAND_RESOLUTION = 64
-"""Band steps per band time constant (:func:`band_substeps`)."""
+"""Finest band steps per band time constant (:func:`band_depth`)."""
 
 
 def band_time_constants(params: RobotParams, terrain: Terrain) -> tuple[float, float]:
@@ -95,14 +97,15 @@ def band_time_constants(params: RobotParams, terrain: Terrain) -> tuple[float, f
     return tau_current, tau_speed
 
 
-def band_substeps(params: RobotParams, terrain: Terrain, step_s: float) -> int:
-    """Band steps per sub-step: the smallest power of two that makes a band step at most the
-    shortest band time constant over :data:`BAND_RESOLUTION`."""
+def band_depth(params: RobotParams, terrain: Terrain, step_s: float) -> int:
+    """Halvings of the sub-step down to the finest band step: the fewest that make ``step_s /
+    2^depth`` at most the shortest band time constant over :data:`BAND_RESOLUTION`
+    (:func:`offroad_mpc.physics.integrator.band_step` halves only the steps that need it)."""
     shortest = min(band_time_constants(params, terrain))
-    count = 1
-    while step_s / count > shortest / BAND_RESOLUTION:
-        count *= 2
-    return count
+    depth = 0
+    while step_s / 2**depth > shortest / BAND_RESOLUTION:
+        depth += 1
+    return depth
 
 
 class Converter(str, Enum):
@@ -174,13 +177,8 @@ class Plant:
         else:
             self._sines = np.ascontiguousarray(np.sin(terrain.slopes_rad))
             self._cosines = np.ascontiguousarray(np.cos(terrain.slopes_rad))
-            self._props = self._propagator_stack(self.step_s)
-            self._fine_props = self._propagator_stack(self.step_s / integrator.REFINE)
-            self._nano_props = self._propagator_stack(self.step_s / integrator.REFINE**2)
-            self.band_count = band_substeps(params, terrain, self.step_s)
-            self._band_props = self._propagator_stack(self.step_s / self.band_count)
-            steps = [self.step_s / integrator.REFINE**level for level in range(3)] + [self.step_s / self.band_count]
-            self._spreads = np.ascontiguousarray(np.stack([self.second_moment_propagator(h) for h in steps]))
+            self.band_depth = band_depth(params, terrain, self.step_s)
+            self._ladder, self._spreads = self._propagator_ladder(max(integrator.NANO_LEVEL, self.band_depth) + 1)
 
     # ------------------------------------------------------------------ model
     def linear_matrix(self) -> np.ndarray:
@@ -220,11 +218,19 @@ class Plant:
         phi2 = exponential[:n, 2 * n :] * h
         return np.ascontiguousarray(phi0), np.ascontiguousarray(phi1), np.ascontiguousarray(phi2)
 
-    def _propagator_stack(self, h: float, matrix: np.ndarray | None = None) -> np.ndarray:
-        """(exp(hA), h phi1(hA), h phi2(hA), exp(hA/2), h/2 phi1(hA/2)) stacked for the kernel."""
-        phi0, phi1, phi2 = self._propagators(h, matrix)
-        half0, half1, _ = self._propagators(0.5 * h, matrix)
-        return np.ascontiguousarray(np.stack([phi0, phi1, phi2, half0, half1]))
+    def _propagator_ladder(self, levels: int) -> tuple[np.ndarray, np.ndarray]:
+        """The kernel's propagators of the steps ``h / 2^level``, ``level < levels``: the stacks
+        (exp(hA), h phi1(hA), h phi2(hA), exp(hA/2), h/2 phi1(hA/2)) and the second-moment
+        propagators (:meth:`second_moment_propagator`); shared by the plants of one robot and step."""
+        key = (self.linear_matrix().tobytes(), self.step_s, levels)
+        if key not in _LADDERS:
+            if len(_LADDERS) > 16:
+                _LADDERS.clear()
+            exact = [self._propagators(self.step_s / 2**level) for level in range(levels + 1)]
+            stacks = [np.stack([*exact[level], exact[level + 1][0], exact[level + 1][1]]) for level in range(levels)]
+            spreads = [self.second_moment_propagator(self.step_s / 2**level) for level in range(levels)]
+            _LADDERS[key] = (np.ascontiguousarray(np.stack(stacks)), np.ascontiguousarray(np.stack(spreads)))
+        return _LADDERS[key]
 
     def _build_slip_propagators(self) -> None:
         """The slip kernel's grids of stiffness and its propagator cache (shared by the plants of
@@ -311,7 +317,7 @@ class Plant:
             )
         saturated = integrator.advance(
             state, float(time_s), int(substeps), self.step_s,
-            self._props, self._fine_props, self._nano_props, self._band_props, self.band_count, self._spreads,
+            self._ladder, self._spreads, self.band_depth,
             self._p, self._edges, self._sines, self._cosines, self.time_indexed,
             mode, float(command), log, int(row), energies,
         )
