@@ -71,6 +71,17 @@ def test_economic_mpc_crosses_within_every_limit(economic_run):
     assert s["energy_balance_residual"] <= 5e-3
 
 
+def test_economic_mpc_plans_once_at_rest_and_checks_its_deadline(economic_run):
+    # starting from rest it re-plans every period until it moves: the same window at the same
+    # multiplier, whose value function is reused (the pinned default run is unchanged by it)
+    controller = economic_run.summary.controller
+    assert controller["reused_value_functions"] >= 1
+    assert controller["replans"] > controller["reused_value_functions"]
+    # with the finish in view the arrival is still checked (fewer times when there is time to spare)
+    assert controller["deadline_checks"] >= 1
+    assert controller["deadline_relaxed_steps"] == 0
+
+
 def test_economic_mpc_energy_against_the_optimum_and_the_tuned_pid(economic_run, params, ditch):
     _, optimum = run_optimum(Scenario())
     drawn = economic_run.summary.energy_drawn_to_cross_J

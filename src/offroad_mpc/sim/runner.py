@@ -21,7 +21,7 @@ from offroad_mpc.core.errors import InputError
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.settings import whole_multiple
 from offroad_mpc.core.terrain import Terrain
-from offroad_mpc.core.workers import WorkerLost, resilient_map
+from offroad_mpc.core.workers import WorkerLost, resilient_map, single_blas_thread
 from offroad_mpc.physics.plant import build_plant, integration_step_s
 from offroad_mpc.sim.metrics import signals
 from offroad_mpc.sim.optimum import certified_optimum, settings_of
@@ -87,14 +87,18 @@ def run_scheme(
     terrain: Terrain | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> RunResult:
-    """Simulate one named scheme on the scenario (its road unless ``terrain`` is given)."""
-    road = terrain or scenario.build_terrain()
-    controller = build_controller(scheme, scenario)
-    sim = scenario.simulation
-    trajectory = simulate(build_plant(scenario, road), controller, sim.duration_s, progress, sim.log_rows,
-                          sim.control_period_s)
-    sig = signals(trajectory)
-    return RunResult(scheme, trajectory, sig, summarize(trajectory, scenario.simulation, sig))
+    """Simulate one named scheme on the scenario (its road unless ``terrain`` is given).
+
+    The run uses one BLAS thread: its matrices are a few states wide, so more threads only spin
+    (on a busy machine they doubled the CPU time of a PID run); parallel work runs whole runs side by side."""
+    with single_blas_thread():
+        road = terrain or scenario.build_terrain()
+        controller = build_controller(scheme, scenario)
+        sim = scenario.simulation
+        trajectory = simulate(build_plant(scenario, road), controller, sim.duration_s, progress, sim.log_rows,
+                              sim.control_period_s)
+        sig = signals(trajectory)
+        return RunResult(scheme, trajectory, sig, summarize(trajectory, scenario.simulation, sig))
 
 
 def run_schemes(

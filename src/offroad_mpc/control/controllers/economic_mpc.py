@@ -114,8 +114,8 @@ deadline to the millisecond misses it by a hair in a plant that is not its model
 4 um short of the finish at 14 s on a level road of dry asphalt without it)."""
 
 DEADLINE_CHECK_PERIODS = 10
-"""With the finish in view, the planned arrival is checked against the deadline every this many
-control periods (a forward pass of the plan; a late one re-searches the multiplier)."""
+"""With the finish in view, the planned arrival is checked against the deadline at most every this
+many control periods (a forward pass of the plan; a late one re-searches the multiplier)."""
 
 CREEP_SPEED_MPS = 0.02
 """Below this measured speed a plan that moves on gets at least the breakaway current (when set) ..."""
@@ -216,6 +216,8 @@ class EconomicMPC(Controller):
         self.decision: str | None = None
         self._run_up_value: ValueFunction | None = None
         self._since_check = 0
+        self._check_periods = DEADLINE_CHECK_PERIODS
+        self.deadline_checks = 0
         self._map_edge = False
         self._rejected_end: float | None = None
         self._breaking_away = False
@@ -230,6 +232,8 @@ class EconomicMPC(Controller):
         self._tube: PlannedSteps | None = None
         self._features: tuple[Terrain, list[tuple[float, float]]] | None = None
         self.tube_corrections = 0
+        self.reused_value_functions = 0
+        self._last_values: tuple[tuple, Terrain, ValueFunction] | None = None
 
     def engage(self) -> None:
         """Plan afresh from the next measurement (a supervisor hands over to this controller);
@@ -399,7 +403,21 @@ class EconomicMPC(Controller):
         self._value = values.get(multiplier) or self._values(road, terrain, end)
 
     def _values(self, road: Road, terrain: Terrain, end: float) -> ValueFunction:
-        """The cost-to-go on the window: to rest at a map's edge, else onto the level road beyond."""
+        """The cost-to-go on the window: to rest at a map's edge, else onto the level road beyond.
+
+        The same window of the same terrain at the same multiplier and planning model has the same
+        cost-to-go: the last one is reused (a robot at rest re-plans every period until it moves)."""
+        key = (float(road.position_m[0]), float(road.position_m[-1]), len(road.position_m), end, self.multiplier,
+               self._map_edge, self.map_edge_stop_m, self.model_version)
+        last = self._last_values
+        if last is not None and last[0] == key and last[1] is terrain:
+            self.reused_value_functions += 1
+            return last[2]
+        value = self._window_values(road, terrain, end)
+        self._last_values = (key, terrain, value)
+        return value
+
+    def _window_values(self, road: Road, terrain: Terrain, end: float) -> ValueFunction:
         if self._map_edge:
             if self.map_edge_stop_m is None:
                 return self.planner.values(road, self.multiplier, terminal_speed_max_mps=0.0)
@@ -492,12 +510,20 @@ class EconomicMPC(Controller):
             self._set_tube(measurement)
         elif sees_finish and x < terrain.finish_m:
             # with the finish in view nothing is re-planned; a plan that arrives just in time can
-            # still fall behind it (the plant is not the plan's model): the deadline is re-checked
+            # still fall behind it (the plant is not the plan's model): the deadline is re-checked.
+            # A robot driving on falls behind its plan by a fraction of the time that passes, so a
+            # check that finds S seconds to spare is repeated after S / 2 (at the earliest after
+            # DEADLINE_CHECK_PERIODS periods)
             self._since_check += 1
-            if self._since_check >= DEADLINE_CHECK_PERIODS:
+            if self._since_check >= self._check_periods:
                 self._since_check = 0
-                if self._late(measurement, terrain):
+                spare = self.window_s - DEADLINE_MARGIN_S - self._arrival(measurement, terrain)
+                self._check_periods = DEADLINE_CHECK_PERIODS
+                if spare < 0.0:
                     self._search_deadline(measurement, terrain, self._value.road, self._window_end)
+                elif np.isfinite(spare):
+                    self._check_periods = max(DEADLINE_CHECK_PERIODS, int(0.5 * spare / self.period_s))
+                self.deadline_checks += 1
         if (self._map_edge and self._rejected_end is not None and abs(measurement.ground_speed_mps) < 5e-3
                 and x >= self._window_end - 1.5 * self.planner.dx):
             # at rest where the known road ends, and the longer map cannot be driven from here
@@ -536,7 +562,7 @@ class EconomicMPC(Controller):
         w = measurement.motor_speed_rad_s
         current = laws.quasi_static_current_A(load, w, -w / 0.2, p.torque_constant_Nm_per_A, p.damping_Nm_s_per_rad,
                                               p.effective_inertia_kg_m2)
-        return self._voltage(float(np.clip(current, -p.current_limit_A, p.current_limit_A)), measurement, load)
+        return self._voltage(min(max(float(current), -p.current_limit_A), p.current_limit_A), measurement, load)
 
     def _command(self, value: ValueFunction, x: float, v: float, measurement: Measurement, sign: float = 1.0) -> float:
         """The best command from ``(x, v)`` on ``value``'s road; ``sign`` -1: the road is driven
@@ -684,7 +710,7 @@ class EconomicMPC(Controller):
         if np.isfinite(grip):
             lower = max(lower, tr.current_for_force(c, load, static, w, -grip))
             upper = min(upper, tr.current_for_force(c, load, static, w, grip))
-        return float(np.clip(kept, lower, upper)) if np.isfinite(kept) else None
+        return min(max(float(kept), lower), upper) if np.isfinite(kept) else None
 
     def _breakaway_rate(self) -> float | None:
         """The breakaway acceleration in force now [m/s^2]: the one set, else (a robot at rest for
@@ -717,7 +743,7 @@ class EconomicMPC(Controller):
         # the brush drop with the robot's own current band: a coasting (zero) current needs exactly the back-emf
         voltage = laws.quasi_static_voltage_V(current, w_mid, p.armature_resistance_ohm, p.torque_constant_Nm_per_A,
                                               p.brush_drop_fraction, p.brush_current_band_A)
-        return float(np.clip(voltage, -p.voltage_limit_V, p.voltage_limit_V))
+        return min(max(float(voltage), -p.voltage_limit_V), p.voltage_limit_V)
 
     def describe(self) -> dict[str, object]:
         return {
@@ -749,6 +775,8 @@ class EconomicMPC(Controller):
             "tube_replans": self.tube_replans,
             "tube_corrections": self.tube_corrections,
             "breakaways": self.breakaways,
+            "reused_value_functions": self.reused_value_functions,
+            "deadline_checks": self.deadline_checks,
             "planned_speed_margin_mps": self.speed_margin,
             "replan_time_median_ms": float(np.median(self.replan_times) * 1e3) if self.replan_times else None,
             "replan_time_max_ms": float(np.max(self.replan_times) * 1e3) if self.replan_times else None,

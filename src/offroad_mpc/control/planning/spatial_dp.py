@@ -118,17 +118,25 @@ class Road:
         """The mean slope of the stretch ``[start_m, end_m]``, ``asin(rise / length)`` [rad]: a step
         over it on that slope has the stretch's elevation change exactly."""
         rise = np.interp(end_m, self.position_m, self.elevation_m) - np.interp(start_m, self.position_m, self.elevation_m)
-        return math.asin(float(np.clip(rise / (end_m - start_m), -1.0, 1.0)))
+        return math.asin(min(max(float(rise / (end_m - start_m)), -1.0), 1.0))
 
     def grounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(peak_friction, rolling_resistance)`` per step, the defaults filled in."""
+        """``(peak_friction, rolling_resistance)`` per step, the defaults filled in (not to be modified)."""
+        return self._ground_arrays
+
+    @cached_property
+    def _ground_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         n = len(self.slope_rad)
         peak = np.full(n, np.inf) if self.peak_friction is None else np.asarray(self.peak_friction, dtype=float)
         rolling = np.full(n, np.nan) if self.rolling_resistance is None else np.asarray(self.rolling_resistance, dtype=float)
         return np.ascontiguousarray(peak), np.ascontiguousarray(rolling)
 
     def curve_table(self) -> np.ndarray:
-        """``(c1, c2, c3)`` per step (NaN rows: rigid)."""
+        """``(c1, c2, c3)`` per step (NaN rows: rigid; not to be modified)."""
+        return self._curve_array
+
+    @cached_property
+    def _curve_array(self) -> np.ndarray:
         return np.full((len(self.slope_rad), 3), np.nan) if self.curves is None else np.asarray(self.curves, dtype=float)
 
     def tail(self, position_m: float, j: int) -> "Road":
@@ -397,11 +405,9 @@ def _backward(c, steps, slopes, rolling, ground, speeds, dv, v_max, drawn_only, 
         nxt = values[j + 1]
         lo_next, hi_next = low_v[j + 1], high_v[j + 1]
         lv_next, hv_next = low_value[j + 1], high_value[j + 1]
-        for i in range(m):
-            values[j, i] = _best_control(c, load, step, ds, speeds[i], v_max, count, refinements, drawn_only, multiplier, nxt,
-                                         speeds, dv, lo_next, lv_next, hi_next, hv_next)[0]
         # the feasible interval at j: the slowest start that still reaches lo_next by accelerating
-        # as hard as allowed, the fastest that still brakes down to hi_next
+        # as hard as allowed, the fastest that still brakes down to hi_next (nodes outside it are
+        # infeasible: only those inside are optimised)
         if not np.isfinite(lo_next) or lo_next > hi_next:
             low_v[j], high_v[j] = np.inf, -np.inf
             low_value[j] = high_value[j] = np.inf
@@ -423,6 +429,9 @@ def _backward(c, steps, slopes, rolling, ground, speeds, dv, v_max, drawn_only, 
         for i in range(m):
             if speeds[i] < low * (1.0 - 1e-9) - SPEED_TOLERANCE or speeds[i] > high * (1.0 + 1e-9) + SPEED_TOLERANCE:
                 values[j, i] = np.inf
+            else:
+                values[j, i] = _best_control(c, load, step, ds, speeds[i], v_max, count, refinements, drawn_only, multiplier,
+                                             nxt, speeds, dv, lo_next, lv_next, hi_next, hv_next)[0]
 
 
 @njit(cache=True)
