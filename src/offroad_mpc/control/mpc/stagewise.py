@@ -239,6 +239,9 @@ class StagewiseQP:
         # the factorisation of the last solve's working set, reused by the next
         self._factorisation = kernel.factorisation(p, N, len(self._row_stage))
         self._work = kernel.scratch(p, N, len(self._row_stage))
+        # the step's data (c, output offsets, disturbance-state trajectory, q, h): written anew every solve
+        self._problem_data = (np.zeros((p, N)), np.empty((p, ny)), np.empty((p + 1, len(autonomous))),
+                              np.zeros((p + 1, N)), np.empty(len(self._row_stage)))
         every_free = np.zeros(p, dtype=np.int64)
         no_rows = np.zeros(len(self._row_stage), dtype=np.bool_)
         self.convex = kernel.factorise(self._A, self._B, self._Q, self._S, self._R, self._row_stage, self._row_first,
@@ -278,6 +281,8 @@ class StagewiseQP:
         row of its last step also stays there (an arc of the bound that reaches the end of the
         horizon most likely goes on)."""
         rows = np.asarray(rows, dtype=np.int64)
+        if rows.size == 0:
+            return rows
         moved = self._row_shift[rows]
         last = rows[self._row_stage[rows] == self.horizon]
         return np.union1d(moved[moved >= 0], last)
@@ -292,11 +297,7 @@ class StagewiseQP:
         whether the slack is held at 0."""
         started = time.perf_counter()
         p, n, nx, ny, N = self.horizon, self.n, self.nx, self.ny, self.N
-        c = np.zeros((p, N))
-        offsets = np.empty((p, ny))
-        d_traj = np.empty((p + 1, len(self.autonomous)))
-        q = np.zeros((p + 1, N))
-        h = np.empty(len(self._row_stage))
+        c, offsets, d_traj, q, h = self._problem_data  # overwritten by _problem, read by the kernel only
         _problem(np.ascontiguousarray(x_full[self.autonomous]), np.ascontiguousarray(preview, dtype=float).reshape(p + 1, self.nv),
                  np.ascontiguousarray(references, dtype=float), self._A_xd, self._A_dd, self._B_vx, self._B_vd,
                  self._C_d, self._D_v, self._C_x, self._q_y, self._row_stage, self._row_output, self._row_side,
