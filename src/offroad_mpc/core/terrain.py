@@ -120,6 +120,7 @@ class Terrain:
                 f"[-{MAX_ABS_SLOPE_DEG:g}, {MAX_ABS_SLOPE_DEG:g}] deg"
             )
         object.__setattr__(self, "grounds", _segment_grounds(self.grounds, len(slopes)))
+        object.__setattr__(self, "_rigid", all(g.rigid for g in self.grounds))
         elevations = np.concatenate([[0.0], np.cumsum(np.diff(edges) * np.sin(slopes))])
         edges.flags.writeable = False
         slopes.flags.writeable = False
@@ -136,7 +137,7 @@ class Terrain:
     @property
     def rigid(self) -> bool:
         """Whether every segment is the no-slip ``rigid`` ground."""
-        return all(g.rigid for g in self.grounds)
+        return self._rigid
 
     @property
     def ground_names(self) -> tuple[str, ...]:
