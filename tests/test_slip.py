@@ -198,8 +198,13 @@ def test_rigid_ground_is_the_no_slip_plant(params):
 def test_slip_plant_approaches_the_rigid_plant_as_adhesion_grows(params):
     """Dry asphalt's curve scaled by lambda (c1, c3: the peak x lambda, the shape kept) with the robot's
     rolling resistance, 6 s at 4.3 V over the default ditch: the deviation from the rigid plant falls
-    as 1/lambda, to 3e-5 at lambda = 1000 (the current; the position to 3e-6)."""
-    rigid = run(params, Terrain.ditch(), 4.3, 6.0)
+    as 1/lambda, to 3e-5 at lambda = 1000 (the current; the position to 3e-6). The rigid plant runs
+    without its band steps, as the slip kernel does (docs/model.md): with them the current after its
+    first sub-step, where it rises through the brush band, is 0.9 % lower (1.1654 A against 1.1760 A),
+    a difference of the band's integration, not of the contact."""
+    rigid_plant = Plant(params, Terrain.ditch())
+    rigid_plant.band_depth = 0
+    rigid = simulate(rigid_plant, ConstantCommand("c", Converter.VOLTAGE, 4.3, 0.02), 6.0)
     deviations = []
     for scale in (1.0, 10.0, 100.0, 1000.0):
         g = Ground("scaled", "", "slip", 1.2801 * scale, 23.99, 0.52 * scale, None, None, "test")

@@ -91,8 +91,8 @@ def band_time_constants(params: RobotParams, terrain: Terrain) -> tuple[float, f
     steepest = float(np.max(np.abs(np.sin(terrain.slopes_rad)))) if len(terrain.slopes_rad) else 0.0
     static = p.weight_N / p.motor_count * (p.rolling_resistance + steepest)
     ratio = (p.wheel_radius_m / p.gear_ratio) ** 2 / p.rolling_speed_band_mps
-    stiffness = ratio * (p.rolling_resistance * p.weight_N / p.motor_count / p.gearbox_efficiency
-                         + static * (1.0 / p.gearbox_efficiency - 1.0))
+    driving = laws.gearbox_factor(1.0, 1.0, p.gearbox_efficiency)  # 1/eta: the motor drives the wheel
+    stiffness = ratio * (p.rolling_resistance * p.weight_N / p.motor_count * driving + static * (driving - 1.0))
     tau_speed = math.inf if stiffness == 0.0 else p.effective_inertia_kg_m2 / stiffness
     return tau_current, tau_speed
 
