@@ -7,9 +7,9 @@ from typing import Callable
 
 from offroad_mpc.control.controllers.adaptive import EstimatingController
 from offroad_mpc.control.controllers.base import Controller
-from offroad_mpc.control.controllers.economic_mpc import STUCK_BREAKAWAY_MPS2
 from offroad_mpc.control.controllers.schemes import build_controller
 from offroad_mpc.control.load_estimation import LoadEstimator
+from offroad_mpc.control.planning.held_command import STUCK_BREAKAWAY_MPS2
 from offroad_mpc.core.params import RobotParams
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.terrain import Terrain

@@ -57,9 +57,10 @@ gives that current at mid-period speed.
 * **Breakaway** (``breakaway_acceleration_mps2``, off unless set, or a robot stuck at rest; the uncertain world sets it):
   creeping to a drop's edge is the energy-optimal approach, and there a plan with a slightly wrong
   model (a map slope 1 deg off is most of the rolling load) holds a current that does not move the
-  robot. Below :data:`CREEP_SPEED_MPS` the held current is then at least the one that accelerates
-  the planning robot at that rate on the mapped slope (level if it falls), until it reaches
-  :data:`RELEASE_SPEED_MPS`.
+  robot. Below the creep speed the held current is then at least the one that accelerates
+  the planning robot at that rate on the mapped slope (level if it falls), until it reaches the
+  release speed (:class:`~offroad_mpc.control.planning.held_command.Breakaway`, shared with the
+  plan tracker).
 * **The command is held for a control period**, which at speed spans several grid steps (3 m/s x
   20 ms = 6 cm against 2 cm): the best step is planned to the grid node nearest to where the period
   ends, over that stretch's mean slope, and checked against the feasible speed interval there (a
@@ -67,6 +68,7 @@ gives that current at mid-period speed.
   just enough speed, is replaced by the current that ends it on the boundary; counted as
   ``tube_corrections``). Planned to the next node only, the corpus's steepest drops were ridden
   past the limit and then braked by plugging (ditch-1-nominal: 3.007 m/s, 1.47x the optimum).
+  The held step and its check live in :mod:`~offroad_mpc.control.planning.held_command`.
 * **When the measured state is outside the feasible set** (slower than a climb ahead needs, or
   too fast to keep the speed limit before a drop), the controller relaxes in this order and counts
   each in its summary: (1) the deadline (``lambda`` back to zero), (2) the goal: it accelerates as
@@ -83,6 +85,9 @@ import numpy as np
 
 from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.control.planning import transitions as tr
+from offroad_mpc.control.planning.held_command import (
+    STOPPED_MPS, Breakaway, breakaway_current, held_node, held_voltage, keep_in_interval,
+)
 from offroad_mpc.control.planning.spatial_dp import (
     DEFAULT_TRACTION_MARGIN, RUN_UPS_M, Objective, PlannedSteps, Road, SpatialPlanner, ValueFunction, least_multiplier,
     plan_legs,
@@ -102,9 +107,6 @@ cost-to-go is extrapolated by the cruise cost per metre. On the X80 the cost-to-
 level road, relative to its least value, is within 0.11 J of that of 60 m at every speed (5 cm x
 0.04 m/s grid; 4 J apart for 9.4 m: the kinetic energy is worth less when the road ends soon)."""
 
-STOPPED_MPS = 1e-3
-"""Below this ground speed the robot counts as at rest (re-planned every period) [m/s]."""
-
 LEVEL_CACHE = 8
 """Level-road value functions kept (one per time multiplier met in deadline searches)."""
 
@@ -116,25 +118,6 @@ deadline to the millisecond misses it by a hair in a plant that is not its model
 DEADLINE_CHECK_PERIODS = 10
 """With the finish in view, the planned arrival is checked against the deadline every this many
 control periods (a forward pass of the plan; a late one re-searches the multiplier)."""
-
-CREEP_SPEED_MPS = 0.02
-"""Below this measured speed a plan that moves on gets at least the breakaway current (when set) ..."""
-
-RELEASE_SPEED_MPS = 0.1
-"""... until the robot is this fast (a hysteresis: else it creeps on at the edge of moving)."""
-
-STUCK_PERIODS = 2
-"""A robot at rest (below :data:`STOPPED_MPS`) short of the finish for this many control periods
-while it plans to move on is stuck: it breaks away (:data:`STUCK_BREAKAWAY_MPS2`) even where no
-breakaway is set."""
-
-STUCK_BREAKAWAY_MPS2 = 0.1
-"""Breakaway acceleration of a stuck robot, and the uncertain world's [m/s^2]. The plan's steps
-carry the mean slope of their stretch: creeping to rest at a drop's edge, where the first step's
-mean slope falls but the ground under the wheels is still too gentle to overcome rolling
-resistance, the plan coasts and the robot stays (double-dip-2-m6.5 of the corpus: at rest 11 cm
-before the edge, -0.7 deg under it, -1.4 deg over the step)."""
-
 
 class EconomicMPC(Controller):
     """``economic_mpc``: energy-minimising feedback on the spatial DP's cost-to-go, with terrain preview."""
@@ -198,6 +181,11 @@ class EconomicMPC(Controller):
         self.reset()
 
     @property
+    def breakaways(self) -> int:
+        """Breakaways begun in this run."""
+        return self._breakaway.count
+
+    @property
     def preview_distance_m(self) -> float:
         return self.horizon_s * self.params.rated_speed_mps
 
@@ -218,10 +206,8 @@ class EconomicMPC(Controller):
         self._since_check = 0
         self._map_edge = False
         self._rejected_end: float | None = None
-        self._breaking_away = False
-        self._rest_periods = 0
+        self._breakaway = Breakaway()
         self._terrain_now: Terrain | None = None
-        self.breakaways = 0
         self.map_limited_replans = 0
         self.kept_plans = 0
         self.model_updates = 0
@@ -452,7 +438,7 @@ class EconomicMPC(Controller):
             self.phase = "cross"
         x = measurement.position_m
         at_rest = abs(measurement.ground_speed_mps) < STOPPED_MPS and x < terrain.finish_m and not self._map_edge
-        self._rest_periods = self._rest_periods + 1 if at_rest else 0
+        self._breakaway.observe(at_rest)
         self._terrain_now = terrain
         sees_finish = self._window_end >= terrain.finish_m - 1e-9
         moved_on = not sees_finish and x + self.preview_distance_m >= self._window_end + self.replan_distance
@@ -556,7 +542,7 @@ class EconomicMPC(Controller):
         if ds < 0.25 * self.planner.dx and same_ground and road.slope_rad[j] == slope:
             j += 1  # a step too short to steer: plan to the next node
             ds = road.position_m[j] - x
-        held = self._held_node(road, x, v, j, peaks, rollings)
+        held = held_node(road, x, v, j, self.period_s, peaks, rollings)
         if held > j:
             # the command is held for a whole control period, which at speed spans several grid
             # steps: the step is planned to the node nearest to where the period ends, over that
@@ -583,141 +569,32 @@ class EconomicMPC(Controller):
                                                           p.brush_drop_fraction)
         else:
             held = control
-            rate = self._breakaway_rate()
-            if rate is not None and sign > 0:
-                was = self._breaking_away
-                # a stuck robot only needs to move: released at the creep speed, its plan takes over
-                release = RELEASE_SPEED_MPS if self.breakaway_acceleration_mps2 is not None else CREEP_SPEED_MPS
-                self._breaking_away = v < (release if self._breaking_away else CREEP_SPEED_MPS)
-                if self._breaking_away:
-                    self.breakaways += not was
-                    if self.breakaway_acceleration_mps2 is None:
-                        # stuck where the map is right (the plan's step slope is its stretch's mean):
-                        # the slope under the wheels, downhill included
-                        under = float(self._terrain_now.slope_at(x)) if self._terrain_now is not None else slope
-                        breakaway = self._breakaway_current(under, measurement, rate, level_if_falling=False)
-                    else:
-                        breakaway = self._breakaway_current(slope, measurement, rate)
-                    control = held = max(control, breakaway)
-        kept = self._keep_in_tube(value, x, v, held, ground)
+            rate = self._breakaway.rate(self.breakaway_acceleration_mps2)
+            if rate is not None and sign > 0 and self._breakaway.engage(v, self.breakaway_acceleration_mps2):
+                w = measurement.motor_speed_rad_s
+                if self.breakaway_acceleration_mps2 is None:
+                    # stuck where the map is right (the plan's step slope is its stretch's mean):
+                    # the slope under the wheels, downhill included
+                    under = float(self._terrain_now.slope_at(x)) if self._terrain_now is not None else slope
+                    breakaway = breakaway_current(p, self._constants, under, w, rate, level_if_falling=False)
+                else:
+                    breakaway = breakaway_current(p, self._constants, slope, w, rate)
+                control = held = max(control, breakaway)
+        # checked against the feasible interval with the planning margin as slack above it, i.e.
+        # against the speed limit itself: a plan a hair over its own boundary is not braked harder
+        # for nothing, which on a drop that needs plugging costs energy drawn (ditch-1-m8 of the
+        # corpus 1.065x the optimum checked against the planning limit, 1.016x against the limit)
+        kept = keep_in_interval(self.planner, self._constants, road, value.low_speed, value.high_speed, x, v, held,
+                                ground, self.period_s, self.speed_margin)
         if kept is not None:
             self.tube_corrections += 1
             return self._voltage(kept, measurement, load, sign)
         return float(control) if kind == 1 else self._voltage(control, measurement, load, sign)
 
-    def _held_node(self, road, x: float, v: float, j: int, peaks: np.ndarray, rollings: np.ndarray) -> int:
-        """The node nearest to where a control period from ``(x, v)`` ends, at least ``j``, on one
-        ground from ``x`` (a change of ground ends the stretch at its edge)."""
-        positions = road.position_m
-        reach = x + v * self.period_s
-        k = int(np.searchsorted(positions, reach))
-        if k >= len(positions):
-            k = len(positions) - 1
-        elif k > 0 and reach - positions[k - 1] < positions[k] - reach:
-            k -= 1
-        if k <= j:
-            return j
-        step = max(j - 1, 0)
-        curves = road.curve_table()
-        for i in range(step + 1, k):
-            same = (peaks[i] == peaks[step] and (rollings[i] == rollings[step]
-                                                 or (np.isnan(rollings[i]) and np.isnan(rollings[step])))
-                    and np.array_equal(curves[i], curves[step], equal_nan=True))
-            if not same:
-                return max(i, j)
-        return k
-
-    def _keep_in_tube(self, value: ValueFunction, x: float, v: float, current: float, ground) -> float | None:
-        """The held current that keeps the state inside the plan's feasible speed interval at
-        every grid node the robot passes within one control period (and where the period ends),
-        or None if ``current`` already does.
-
-        The command is held for a whole control period, which at speed spans several grid steps,
-        while the best step is chosen to one node: on the boundary of the feasible set (riding
-        the speed limit down a drop into a kink, arriving at a crest with just enough speed) the
-        held command would carry the robot across it between the nodes. At each node passed, the
-        held current's speed (over that stretch's mean slope) is checked against the feasible
-        interval there; where it leaves it (above: by more than the planning margin below the speed
-        limit, i.e. where it would break the limit itself: a plan a hair over its own boundary is
-        not braked harder for nothing, which on a drop that needs plugging costs energy drawn:
-        ditch-1-m8 of the corpus 1.065x the optimum checked against the planning limit, 1.016x
-        against the limit), the current is replaced by the one that ends that stretch
-        on the boundary (the most restrictive one; within the current limit and the traction)."""
-        distance = v * self.period_s
-        road = value.road
-        positions = road.position_m
-        if distance < 0.5 * self.planner.dx:
-            return None  # within one step to the next node: the step itself is the check
-        reach = x + distance
-        first = int(np.searchsorted(positions, x + 1e-9))
-        last = int(np.searchsorted(positions, reach))
-        if first >= len(positions):
-            return None
-        ends = list(positions[first:min(last, len(positions) - 1) + 1])
-        if reach < positions[-1] and reach not in ends:
-            ends.append(reach)
-        c = self._constants
-        w = c[tr.C_RATIO] * v
-        lowest, highest = -np.inf, np.inf
-        for end in ends:
-            stretch = end - x
-            if stretch <= 1e-9:
-                continue
-            slope = road.mean_slope_rad(x, end)
-            load = tr.load_torque(c, slope, float(ground[1]))
-            low = float(np.interp(end, positions, value.low_speed))
-            high = float(np.interp(end, positions, value.high_speed))
-            if not (np.isfinite(low) and np.isfinite(high) and low <= high):
-                continue
-            after = tr.transition(c, load, stretch, v, current)[0]
-            after = 0.0 if np.isnan(after) else after  # it would stop within the stretch
-            if after > high + self.speed_margin + 1e-6:
-                highest = min(highest, tr.current_for_end_speed(c, load, stretch, w, c[tr.C_RATIO] * high))
-            elif after < low - 1e-6:
-                lowest = max(lowest, tr.current_for_end_speed(c, load, stretch, w, c[tr.C_RATIO] * low))
-        if not (np.isfinite(highest) or np.isfinite(lowest)):
-            return None
-        kept = highest if np.isfinite(highest) else lowest  # keeping the limit comes first
-        load, static, grip = self.planner.step_limits(float(road.slope_rad[max(first - 1, 0)]), *ground)
-        limit = self.params.current_limit_A
-        lower, upper = -limit, limit
-        if np.isfinite(grip):
-            lower = max(lower, tr.current_for_force(c, load, static, w, -grip))
-            upper = min(upper, tr.current_for_force(c, load, static, w, grip))
-        return float(np.clip(kept, lower, upper)) if np.isfinite(kept) else None
-
-    def _breakaway_rate(self) -> float | None:
-        """The breakaway acceleration in force now [m/s^2]: the one set, else (a robot at rest for
-        :data:`STUCK_PERIODS` periods where its plan moves on) :data:`STUCK_BREAKAWAY_MPS2` until it
-        is released, else None."""
-        if self.breakaway_acceleration_mps2 is not None:
-            return self.breakaway_acceleration_mps2
-        if self._breaking_away or self._rest_periods >= STUCK_PERIODS:
-            return STUCK_BREAKAWAY_MPS2
-        return None
-
-    def _breakaway_current(self, slope: float, measurement: Measurement, rate: float,
-                           level_if_falling: bool = True) -> float:
-        """The current that accelerates the planning robot at ``rate`` [m/s^2] from where it
-        stands, on ``slope`` (the mapped slope; ``level_if_falling``: level where that is downhill,
-        a map's slope may be wrong by more than a gentle fall) [A]."""
-        p = self.params
-        torque = (tr.load_torque(self._constants, max(slope, 0.0) if level_if_falling else slope)
-                  + p.damping_Nm_s_per_rad * measurement.motor_speed_rad_s
-                  + p.effective_inertia_kg_m2 * p.motor_speed_rad_s(rate))
-        return min(torque / p.torque_constant_Nm_per_A, p.current_limit_A)
-
     def _voltage(self, current: float, measurement: Measurement, load: float, sign: float = 1.0) -> float:
         """The armature voltage that gives ``current`` at the speed the model expects half a period
         ahead (``load``: the model's load torque; ``sign`` -1: both in the backwards frame)."""
-        p = self.params
-        w = sign * measurement.motor_speed_rad_s
-        w_mid = w + 0.5 * self.period_s * laws.shaft_acceleration(current, w, load, p.torque_constant_Nm_per_A,
-                                                                  p.damping_Nm_s_per_rad, p.effective_inertia_kg_m2)
-        # the brush drop with the robot's own current band: a coasting (zero) current needs exactly the back-emf
-        voltage = laws.quasi_static_voltage_V(current, w_mid, p.armature_resistance_ohm, p.torque_constant_Nm_per_A,
-                                              p.brush_drop_fraction, p.brush_current_band_A)
-        return float(np.clip(voltage, -p.voltage_limit_V, p.voltage_limit_V))
+        return held_voltage(self.params, current, sign * measurement.motor_speed_rad_s, load, self.period_s)
 
     def describe(self) -> dict[str, object]:
         return {
