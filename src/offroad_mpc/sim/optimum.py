@@ -6,7 +6,11 @@
 2. **Direct collocation of the full dynamic model** (:func:`collocate`: inductance, brush drop,
    gearbox by power flow, rolling band) with IPOPT, started from the DP plan.
 3. **The plans tracked in the full plant** (:class:`PlanTracker`): demonstrated crossings, each an
-   upper bound on the optimum.
+   upper bound on the optimum if it keeps the speed limit (the tracker keeps its held command
+   ``tracking_speed_margin_mps`` below it, :mod:`offroad_mpc.control.planning.held_command`).
+   Where neither the DP's nor the collocation's plan tracked comes within
+   :data:`TRACKED_TOLERANCE` of the DP, the plan of the refinement at half the position step is
+   tracked too.
 
 The optimum reported is the collocation's (the full model's optimum, which the DP certifies to be
 global: a local optimum of the NLP far above the DP would show as a gap); where collocation
@@ -32,7 +36,7 @@ from pydantic import Field, ValidationError
 from offroad_mpc.control.controllers.plan_tracker import PlanTracker
 from offroad_mpc.control.planning.collocation import CollocationResult, collocate
 from offroad_mpc.control.planning.route_dp import route_crossing
-from offroad_mpc.control.planning.spatial_dp import OptimalCrossing, SpatialPlanner, optimal_crossing
+from offroad_mpc.control.planning.spatial_dp import OptimalCrossing, Road, SpatialPlanner, optimal_crossing
 from offroad_mpc.core.errors import input_error_from_validation
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.core.settings import Settings
@@ -49,6 +53,10 @@ COLLOCATION_MAX_M = 60.0
 
 GRID_TOLERANCE = 0.005
 """Largest change of the DP under grid refinement that certifies it (relative)."""
+COLLOCATION_TOLERANCE = 0.01
+"""Largest gap between the collocation and the DP that certifies the optimum (relative)."""
+TRACKED_TOLERANCE = 0.02
+"""Largest gap between the best tracked plan and the DP that certifies the optimum (relative)."""
 FINER_SPEED_STEP_FACTOR = 4
 """Where the planning grid's refinement changes the DP by more than :data:`GRID_TOLERANCE`, the
 certified optimum re-plans once with the speed step divided by this (docs/optimum.md: at the
@@ -64,6 +72,13 @@ class OptimumSettings(Settings):
     terminal_speed_max_mps: float | None = Field(None, ge=0, le=100)
     certify: bool = Field(True, description="collocation of the full model, grid refinement and tracked plans")
     collocation_mesh_factor: int = Field(2, ge=1, le=20, description="collocation intervals per DP step")
+    # the plant is not the tracker's quasi-static model: with no margin the held command on
+    # ditch-1-m8 of the corpus (8 kg, -43 deg) ends 0.3 mm/s over the limit; every mm/s of margin
+    # there costs about 1 % more energy drawn (plugging at the foot of the drop: 1.5 % at 1 mm/s,
+    # 5.3 % at 5 mm/s above the DP)
+    tracking_speed_margin_mps: float = Field(0.001, ge=0, le=1, description=(
+        "a tracked plan's held command keeps this much below simulation.speed_limit_mps (the plant is not the "
+        "planner's model)"))
 
 
 @dataclass
@@ -97,11 +112,23 @@ def _dp(scenario: Scenario, road: Terrain, settings: OptimumSettings, dx: float,
                             traction_margin=scenario.planning.traction_margin)
 
 
-def _track(scenario: Scenario, road: Terrain, name: str, position, speed, voltage, current) -> RunSummary:
-    tracker = PlanTracker(name, scenario.robot, position, speed, voltage, current, scenario.simulation.control_period_s)
+def _track(scenario: Scenario, road: Terrain, settings: OptimumSettings, name: str, position, speed, voltage, current,
+           low_speed=None, high_speed=None) -> RunSummary:
+    """The plan tracked in the full plant, its held command kept inside the plan's feasible speed
+    interval (``low_speed``, ``high_speed`` at its nodes; default from rest to the speed limit)."""
+    tracker = PlanTracker(name, scenario.robot, position, speed, voltage, current, scenario.simulation.control_period_s,
+                          road=Road.on_nodes(road, position), speed_limit_mps=scenario.simulation.speed_limit_mps,
+                          speed_margin_mps=settings.tracking_speed_margin_mps, low_speed_mps=low_speed,
+                          high_speed_mps=high_speed)
     trajectory = simulate(build_plant(scenario, road), tracker, scenario.simulation.duration_s,
                           log_rows=scenario.simulation.log_rows)
     return summarize(trajectory, scenario.simulation, signals(trajectory))
+
+
+def _tracked_energy(tracked: dict[str, RunSummary], drawn_only: bool) -> dict[str, float]:
+    """The energy (drawn) to cross of each tracked plan that crossed within the speed limit [J]."""
+    return {name: (run.energy_drawn_to_cross_J if drawn_only else run.energy_to_cross_J)
+            for name, run in tracked.items() if run.crossed and not run.speed_limit_broken}
 
 
 def _relative(a: float | None, b: float | None) -> float | None:
@@ -111,15 +138,16 @@ def _relative(a: float | None, b: float | None) -> float | None:
 
 
 def _refine(scenario: Scenario, road: Terrain, settings: OptimumSettings, plan: OptimalCrossing, key: str,
-            dx_m: float, dv_mps: float) -> tuple[dict[str, float | None], float]:
+            dx_m: float, dv_mps: float) -> tuple[dict[str, float | None], float, dict[str, OptimalCrossing]]:
     """The DP's value on its grid and with the position step and the speed step each halved on
-    its own, and the larger relative change."""
+    its own, the larger relative change, and the finer plans (by label)."""
     value = getattr(plan, key)
     refinement: dict[str, float | None] = {"dp_J": value}
+    plans: dict[str, OptimalCrossing] = {}
     for label, dx, dv in (("dx_halved_J", dx_m / 2, dv_mps), ("dv_halved_J", dx_m, dv_mps / 2)):
-        finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
+        plans[label] = finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
         refinement[label] = getattr(finer, key) if finer.feasible else None
-    return refinement, max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J"))
+    return refinement, max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J")), plans
 
 
 def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> CertifiedOptimum:
@@ -137,9 +165,9 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
         return CertifiedOptimum(plan, dataclasses.replace(base, optimum={**base.optimum, "certified": False,
                                                                            "notes": base.optimum["notes"] + note}))
     dx_m, dv_mps = planning.dx_m, planning.dv_mps
-    refinement, convergence = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
+    refinement, convergence, finer_plans = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
     if road.finish_m > COLLOCATION_MAX_M:
-        return _long_route(scenario, road, plan, base, refinement, convergence, key)
+        return _long_route(scenario, road, settings, plan, base, refinement, convergence, key)
     grid_note: list[str] = []
     if convergence > GRID_TOLERANCE:
         # the speed step too coarse for this road: halving the position step at it accumulates
@@ -151,27 +179,36 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
                          f"dv {finer_dv:g} m/s"]
             plan, dv_mps = finer, finer_dv
             base = summarize_optimum(plan, scenario.robot.motor_count, scenario.simulation.speed_limit_mps, road)
-            refinement, convergence = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
+            refinement, convergence, finer_plans = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
     value = getattr(plan, key)
     collocation = collocate(scenario.robot, road, plan, scenario.simulation.window, scenario.simulation.speed_limit_mps,
                             settings.objective, settings.collocation_mesh_factor,
                             traction_margin=scenario.planning.traction_margin)
-    tracked = {"dp_plan": _track(scenario, road, "optimum_dp_tracked", plan.position_m, plan.speed_mps, plan.voltage_V,
-                                 plan.current_A)}
+    tracked = {"dp_plan": _track(scenario, road, settings, "optimum_dp_tracked", plan.position_m, plan.speed_mps,
+                                 plan.voltage_V, plan.current_A, plan.low_speed_mps, plan.high_speed_mps)}
     if collocation.success:
         positions, keep = np.unique(collocation.position_m, return_index=True)
         step = np.minimum(keep[:-1], len(collocation.voltage_V) - 1)
         current = 0.5 * (collocation.current_A[keep[:-1]] + collocation.current_A[keep[1:]])
-        tracked["collocation_plan"] = _track(scenario, road, "optimum_collocation_tracked", positions,
+        tracked["collocation_plan"] = _track(scenario, road, settings, "optimum_collocation_tracked", positions,
                                              collocation.speed_mps[keep], collocation.voltage_V[step], current)
     # a demonstrated crossing (an upper bound) keeps every limit: a tracked plan over the speed limit is none
-    tracked_energy = {name: (run.energy_drawn_to_cross_J if drawn_only else run.energy_to_cross_J)
-                      for name, run in tracked.items() if run.crossed and not run.speed_limit_broken}
+    tracked_energy = _tracked_energy(tracked, drawn_only)
+    halved = finer_plans["dx_halved_J"]
+    if (not tracked_energy or _relative(min(tracked_energy.values()), value) > TRACKED_TOLERANCE) and halved.feasible:
+        # the plan at half the position step resolves a road sampled finer than the grid (a step's
+        # edge rounded over centimetres: the coarse plan coasts over a step whose mean slope falls
+        # where the plant needs current under its wheels); its crossing is an upper bound too
+        tracked["dp_dx_halved_plan"] = _track(scenario, road, settings, "optimum_dp_dx_halved_tracked",
+                                              halved.position_m, halved.speed_mps, halved.voltage_V, halved.current_A,
+                                              halved.low_speed_mps, halved.high_speed_mps)
+        tracked_energy = _tracked_energy(tracked, drawn_only)
     colloc_value = getattr(collocation, key) if collocation.success else None
     gap = _relative(colloc_value, value)
     best_tracked = min(tracked_energy.values()) if tracked_energy else None
-    certified = bool(collocation.success and gap is not None and gap <= 0.01 and convergence <= GRID_TOLERANCE
-                     and best_tracked is not None and _relative(best_tracked, value) <= 0.02)
+    certified = bool(collocation.success and gap is not None and gap <= COLLOCATION_TOLERANCE
+                     and convergence <= GRID_TOLERANCE and best_tracked is not None
+                     and _relative(best_tracked, value) <= TRACKED_TOLERANCE)
     if collocation.success:
         reported, energy_drawn, energy, crossing = "collocation", collocation.energy_drawn_J, collocation.energy_J, collocation.crossing_time_s
         peak = float(np.max(scenario.robot.motor_count * collocation.voltage_V * collocation.current_A[:-1]))
@@ -203,11 +240,11 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
     return CertifiedOptimum(plan, summary, refinement, collocation, tracked)
 
 
-def _long_route(scenario: Scenario, road: Terrain, plan: OptimalCrossing, base: RunSummary, refinement: dict[str, float],
-                convergence: float, key: str) -> CertifiedOptimum:
+def _long_route(scenario: Scenario, road: Terrain, settings: OptimumSettings, plan: OptimalCrossing, base: RunSummary,
+                refinement: dict[str, float], convergence: float, key: str) -> CertifiedOptimum:
     """A long route's optimum: the DP's plan, certified by the grid refinement and the tracked plan."""
-    tracked = {"dp_plan": _track(scenario, road, "optimum_dp_tracked", plan.position_m, plan.speed_mps, plan.voltage_V,
-                                 plan.current_A)}
+    tracked = {"dp_plan": _track(scenario, road, settings, "optimum_dp_tracked", plan.position_m, plan.speed_mps,
+                                 plan.voltage_V, plan.current_A, plan.low_speed_mps, plan.high_speed_mps)}
     run = tracked["dp_plan"]
     tracked_value = (run.energy_drawn_to_cross_J if key == "energy_drawn_J" else run.energy_to_cross_J) if run.crossed else None
     value = getattr(plan, key)

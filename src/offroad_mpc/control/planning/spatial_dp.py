@@ -86,6 +86,11 @@ class OptimalCrossing:
     step_energy_J: np.ndarray | None = None
     """Per step of the crossing (the run-up's excluded): energy and energy drawn of all motors [J]."""
     step_energy_drawn_J: np.ndarray | None = None
+    low_speed_mps: np.ndarray | None = None
+    """At the ``N + 1`` step ends: the slowest speed from which the rest of the road can be driven
+    and the fastest from which the speed limit can be kept (the dynamic program's feasible
+    interval; None where the plan was not made on one value function) [m/s]."""
+    high_speed_mps: np.ndarray | None = None
 
     @property
     def max_speed_mps(self) -> float:
@@ -171,6 +176,16 @@ class Road:
         nodes = nodes[keep]
         if len(nodes) > 2 and nodes[-1] - nodes[-2] <= 0.01 * dx_m:
             nodes = np.delete(nodes, -2)
+        return cls.on_nodes(terrain, nodes)
+
+    @classmethod
+    def on_nodes(cls, terrain: Terrain, nodes: np.ndarray) -> "Road":
+        """The road of ``terrain`` with steps between the increasing ``nodes`` [m]: each step the
+        slope at its middle, or where it spans slope edges its mean slope, and its ground
+        (:meth:`of`; a plan's own nodes give the road it was planned on)."""
+        nodes = np.asarray(nodes, dtype=float)
+        if len(nodes) < 2 or not np.all(np.diff(nodes) > 0):
+            raise InputError("road: needs at least two increasing nodes")
         midpoints = 0.5 * (nodes[1:] + nodes[:-1])
         slopes = np.asarray(terrain.slope_at(midpoints), dtype=float)
         # a step that spans edges takes the mean slope of its stretch
@@ -731,6 +746,8 @@ class Legs:
     run_up_m: float
     run_up: PlannedSteps | None
     crossing: PlannedSteps
+    value: ValueFunction | None = None
+    """The crossing's value function (its feasible speed interval at every node)."""
 
     @property
     def time_s(self) -> float:
@@ -748,8 +765,9 @@ def plan_legs(planner: SpatialPlanner, terrain: Terrain, run_up_m: float, multip
         if run_up is None:
             return None
     road = Road.of(terrain, -run_up_m, terrain.finish_m, planner.dx)
-    crossing = planner.plan(planner.values(road, multiplier, terminal_speed_max_mps=terminal_speed_max_mps), 0.0)
-    return None if crossing is None else Legs(run_up_m, run_up, crossing)
+    value = planner.values(road, multiplier, terminal_speed_max_mps=terminal_speed_max_mps)
+    crossing = planner.plan(value, 0.0)
+    return None if crossing is None else Legs(run_up_m, run_up, crossing, value)
 
 
 def optimal_crossing(
@@ -819,5 +837,6 @@ def optimal_crossing(
         energy_J=float(np.sum(crossing.energy_J) + (np.sum(back.energy_J) if back is not None else 0.0)),
         energy_drawn_J=float(np.sum(crossing.energy_drawn_J) + (np.sum(back.energy_drawn_J) if back is not None else 0.0)),
         crossing_time_s=legs.time_s, time_multiplier=multiplier, feasible=feasible, notes=notes, run_up_m=run_up,
-        run_up=back, step_energy_J=crossing.energy_J, step_energy_drawn_J=crossing.energy_drawn_J, **common,
+        run_up=back, step_energy_J=crossing.energy_J, step_energy_drawn_J=crossing.energy_drawn_J,
+        low_speed_mps=legs.value.low_speed, high_speed_mps=legs.value.high_speed, **common,
     )
