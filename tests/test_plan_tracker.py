@@ -74,8 +74,8 @@ def test_stuck_tracker_breaks_away_at_a_step_edge(entries):
     plan, after, tracker = plan_and_track(entry, with_road=True)
     assert after.crossed and not after.speed_limit_broken
     assert tracker.breakaways >= 1
-    # breaking away costs what the plan's coasting did not (3.1 % over the DP); certified_optimum
-    # tracks the plan at half the position step too (1.2 %, test_the_four_cases_are_certified)
+    # breaking away costs what the plan's coasting did not (3.1 % over the DP; the collocation's
+    # plan tracked certifies this case: 1.6 %, test_the_four_cases_are_certified)
     assert after.energy_drawn_to_cross_J <= 1.05 * plan.energy_drawn_J
 
 

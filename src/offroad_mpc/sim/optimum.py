@@ -8,9 +8,6 @@
 3. **The plans tracked in the full plant** (:class:`PlanTracker`): demonstrated crossings, each an
    upper bound on the optimum if it keeps the speed limit (the tracker keeps its held command
    ``tracking_speed_margin_mps`` below it, :mod:`offroad_mpc.control.planning.held_command`).
-   Where neither the DP's nor the collocation's plan tracked comes within
-   :data:`TRACKED_TOLERANCE` of the DP, the plan of the refinement at half the position step is
-   tracked too.
 
 The optimum reported is the collocation's (the full model's optimum, which the DP certifies to be
 global: a local optimum of the NLP far above the DP would show as a gap); where collocation
@@ -125,12 +122,6 @@ def _track(scenario: Scenario, road: Terrain, settings: OptimumSettings, name: s
     return summarize(trajectory, scenario.simulation, signals(trajectory))
 
 
-def _tracked_energy(tracked: dict[str, RunSummary], drawn_only: bool) -> dict[str, float]:
-    """The energy (drawn) to cross of each tracked plan that crossed within the speed limit [J]."""
-    return {name: (run.energy_drawn_to_cross_J if drawn_only else run.energy_to_cross_J)
-            for name, run in tracked.items() if run.crossed and not run.speed_limit_broken}
-
-
 def _relative(a: float | None, b: float | None) -> float | None:
     if a is None or b is None or not (np.isfinite(a) and np.isfinite(b)) or b == 0:
         return None
@@ -138,16 +129,15 @@ def _relative(a: float | None, b: float | None) -> float | None:
 
 
 def _refine(scenario: Scenario, road: Terrain, settings: OptimumSettings, plan: OptimalCrossing, key: str,
-            dx_m: float, dv_mps: float) -> tuple[dict[str, float | None], float, dict[str, OptimalCrossing]]:
+            dx_m: float, dv_mps: float) -> tuple[dict[str, float | None], float]:
     """The DP's value on its grid and with the position step and the speed step each halved on
-    its own, the larger relative change, and the finer plans (by label)."""
+    its own, and the larger relative change."""
     value = getattr(plan, key)
     refinement: dict[str, float | None] = {"dp_J": value}
-    plans: dict[str, OptimalCrossing] = {}
     for label, dx, dv in (("dx_halved_J", dx_m / 2, dv_mps), ("dv_halved_J", dx_m, dv_mps / 2)):
-        plans[label] = finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
+        finer = _dp(scenario, road, settings, dx, dv, plan.time_multiplier)
         refinement[label] = getattr(finer, key) if finer.feasible else None
-    return refinement, max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J")), plans
+    return refinement, max(_relative(refinement[k], value) or 0.0 for k in ("dx_halved_J", "dv_halved_J"))
 
 
 def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> CertifiedOptimum:
@@ -165,7 +155,7 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
         return CertifiedOptimum(plan, dataclasses.replace(base, optimum={**base.optimum, "certified": False,
                                                                            "notes": base.optimum["notes"] + note}))
     dx_m, dv_mps = planning.dx_m, planning.dv_mps
-    refinement, convergence, finer_plans = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
+    refinement, convergence = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
     if road.finish_m > COLLOCATION_MAX_M:
         return _long_route(scenario, road, settings, plan, base, refinement, convergence, key)
     grid_note: list[str] = []
@@ -179,7 +169,7 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
                          f"dv {finer_dv:g} m/s"]
             plan, dv_mps = finer, finer_dv
             base = summarize_optimum(plan, scenario.robot.motor_count, scenario.simulation.speed_limit_mps, road)
-            refinement, convergence, finer_plans = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
+            refinement, convergence = _refine(scenario, road, settings, plan, key, dx_m, dv_mps)
     value = getattr(plan, key)
     collocation = collocate(scenario.robot, road, plan, scenario.simulation.window, scenario.simulation.speed_limit_mps,
                             settings.objective, settings.collocation_mesh_factor,
@@ -193,16 +183,8 @@ def certified_optimum(scenario: Scenario, terrain: Terrain | None = None) -> Cer
         tracked["collocation_plan"] = _track(scenario, road, settings, "optimum_collocation_tracked", positions,
                                              collocation.speed_mps[keep], collocation.voltage_V[step], current)
     # a demonstrated crossing (an upper bound) keeps every limit: a tracked plan over the speed limit is none
-    tracked_energy = _tracked_energy(tracked, drawn_only)
-    halved = finer_plans["dx_halved_J"]
-    if (not tracked_energy or _relative(min(tracked_energy.values()), value) > TRACKED_TOLERANCE) and halved.feasible:
-        # the plan at half the position step resolves a road sampled finer than the grid (a step's
-        # edge rounded over centimetres: the coarse plan coasts over a step whose mean slope falls
-        # where the plant needs current under its wheels); its crossing is an upper bound too
-        tracked["dp_dx_halved_plan"] = _track(scenario, road, settings, "optimum_dp_dx_halved_tracked",
-                                              halved.position_m, halved.speed_mps, halved.voltage_V, halved.current_A,
-                                              halved.low_speed_mps, halved.high_speed_mps)
-        tracked_energy = _tracked_energy(tracked, drawn_only)
+    tracked_energy = {name: (run.energy_drawn_to_cross_J if drawn_only else run.energy_to_cross_J)
+                      for name, run in tracked.items() if run.crossed and not run.speed_limit_broken}
     colloc_value = getattr(collocation, key) if collocation.success else None
     gap = _relative(colloc_value, value)
     best_tracked = min(tracked_energy.values()) if tracked_energy else None
