@@ -77,7 +77,8 @@ class PlanTracker(Controller):
         self.road = road
         self.planner: SpatialPlanner | None = None
         if road is not None:
-            if len(road.position_m) != len(position_m) or not np.allclose(road.position_m, position_m, rtol=0, atol=1e-9):
+            if (len(road.position_m) != len(position_m)
+                    or not np.allclose(road.position_m, position_m, rtol=0, atol=1e-9)):
                 raise InputError("plan tracker: the road's nodes must be the plan's positions")
             if speed_limit_mps is None or not (np.isfinite(speed_limit_mps) and 0 < speed_limit_mps <= 100):
                 raise InputError(f"plan tracker: speed_limit_mps = {speed_limit_mps!r} is invalid with a road "
@@ -88,7 +89,8 @@ class PlanTracker(Controller):
             kept = float(speed_limit_mps) - float(speed_margin_mps)
             n = len(position_m)
             low = np.zeros(n) if low_speed_mps is None else np.asarray(low_speed_mps, dtype=float)
-            high = np.full(n, kept) if high_speed_mps is None else np.minimum(np.asarray(high_speed_mps, dtype=float), kept)
+            high = (np.full(n, kept) if high_speed_mps is None
+                    else np.minimum(np.asarray(high_speed_mps, dtype=float), kept))
             if len(low) != n or len(high) != n:
                 raise InputError("plan tracker: the feasible interval needs one speed per plan position")
             self.low_speed, self.high_speed = low, high
@@ -122,8 +124,9 @@ class PlanTracker(Controller):
         if abs(self.voltage[j]) >= self.limit * (1 - 1e-9):
             command = float(np.clip(self.voltage[j] + feedback, -self.limit, self.limit))  # the plan holds the limit
         else:
-            feedforward = laws.quasi_static_voltage_V(self.current[j], measurement.motor_speed_rad_s, p.armature_resistance_ohm,
-                                                      p.torque_constant_Nm_per_A, p.brush_drop_fraction, p.brush_current_band_A)
+            feedforward = laws.quasi_static_voltage_V(self.current[j], measurement.motor_speed_rad_s,
+                                                      p.armature_resistance_ohm, p.torque_constant_Nm_per_A,
+                                                      p.brush_drop_fraction, p.brush_current_band_A)
             command = float(np.clip(feedforward + feedback, -self.limit, self.limit))
         if self.road is None:
             return command
@@ -143,8 +146,8 @@ class PlanTracker(Controller):
         held = held_node(road, x, v, min(node, len(road.position_m) - 1), self.period_s, self._peaks, self._rollings)
         slope = road.mean_slope_rad(x, road.position_m[held]) if road.position_m[held] > x + 1e-9 else road.slope_rad[j]
         load = tr.load_torque(self._constants, slope, float(ground[1]))
-        current = laws.quasi_static_current_at_voltage_A(command, w, p.armature_resistance_ohm, p.torque_constant_Nm_per_A,
-                                                         p.brush_drop_fraction)
+        current = laws.quasi_static_current_at_voltage_A(command, w, p.armature_resistance_ohm,
+                                                         p.torque_constant_Nm_per_A, p.brush_drop_fraction)
         changed = False
         rate = self._breakaway.rate(None)
         if rate is not None and self._breakaway.engage(v, None):

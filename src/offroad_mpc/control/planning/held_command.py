@@ -53,8 +53,8 @@ before the edge, -0.7 deg under it, -1.4 deg over the step)."""
 
 def same_ground(peaks: np.ndarray, rollings: np.ndarray, curves: np.ndarray, i: int, k: int) -> bool:
     """Whether steps ``i`` and ``k`` of a road lie on one ground (adhesion, rolling resistance, slip curve)."""
-    return bool(peaks[i] == peaks[k] and (rollings[i] == rollings[k] or (np.isnan(rollings[i]) and np.isnan(rollings[k])))
-                and np.array_equal(curves[i], curves[k], equal_nan=True))
+    same_rolling = rollings[i] == rollings[k] or (np.isnan(rollings[i]) and np.isnan(rollings[k]))
+    return bool(peaks[i] == peaks[k] and same_rolling and np.array_equal(curves[i], curves[k], equal_nan=True))
 
 
 def held_node(road: Road, x: float, v: float, j: int, period_s: float, peaks: np.ndarray, rollings: np.ndarray) -> int:
