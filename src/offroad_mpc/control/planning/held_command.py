@@ -132,7 +132,7 @@ def keep_in_interval(planner: SpatialPlanner, constants: np.ndarray, road: Road,
     if np.isfinite(grip):
         lower = max(lower, tr.current_for_force(c, load, static, w, -grip))
         upper = min(upper, tr.current_for_force(c, load, static, w, grip))
-    return float(np.clip(kept, lower, upper)) if np.isfinite(kept) else None
+    return min(max(float(kept), lower), upper) if np.isfinite(kept) else None
 
 
 class Breakaway:
@@ -196,4 +196,4 @@ def held_voltage(params: RobotParams, current: float, motor_speed_rad_s: float, 
     # the brush drop with the robot's own current band: a coasting (zero) current needs exactly the back-emf
     voltage = laws.quasi_static_voltage_V(current, w_mid, p.armature_resistance_ohm, p.torque_constant_Nm_per_A,
                                           p.brush_drop_fraction, p.brush_current_band_A)
-    return float(np.clip(voltage, -p.voltage_limit_V, p.voltage_limit_V))
+    return min(max(float(voltage), -p.voltage_limit_V), p.voltage_limit_V)
