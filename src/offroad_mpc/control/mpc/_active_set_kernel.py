@@ -89,7 +89,8 @@ def factorisation(p, N, m):
             np.full(p, INVALID, dtype=np.int64),  # 13 snapshot of the fixed set
             np.zeros(m, dtype=np.bool_),  # 14 snapshot of the rows
             np.full(1, -1, dtype=np.int64),  # 15 stage-0 pivot for eps (-1: none)
-            np.ones((p + 1, N)))  # 16 norms of the pending rows
+            np.ones((p + 1, N)),  # 16 norms of the pending rows
+            np.full(1, -1, dtype=np.int64))  # 17 highest stage rebuilt since the caller last reset it (-1: none)
 
 
 @njit(cache=True, inline="always")
@@ -148,7 +149,7 @@ def factorise(A, B, Q, S, R, row_stage, row_first, row_coef, fixed, in_w, eps_fr
     from the highest change down are redone. Returns -1, or the index of an output row that
     depends on the rest of the working set (the caller removes it), or NOT_CONVEX.
     """
-    P, Hzu, Huu, K, kind, vpiv, piv, vvec, alpha, pk, G, pid, porig, snap_fixed, snap_rows, piv0, Gn = f
+    P, Hzu, Huu, K, kind, vpiv, piv, vvec, alpha, pk, G, pid, porig, snap_fixed, snap_rows, piv0, Gn, rebuilt = f
     p, N = B.shape
     m = row_stage.shape[0]
     top = -1
@@ -169,6 +170,8 @@ def factorise(A, B, Q, S, R, row_stage, row_first, row_coef, fixed, in_w, eps_fr
     residual = np.empty(N)
     PA = np.empty((N, N))
     PB = np.empty(N)
+    if top > rebuilt[0]:
+        rebuilt[0] = top
     if top >= 0:
         snap_fixed[0] = INVALID  # until the rebuild is complete
         if top == p:
@@ -330,20 +333,27 @@ def factorise(A, B, Q, S, R, row_stage, row_first, row_coef, fixed, in_w, eps_fr
 
 
 @njit(cache=True)
-def _solve(A, B, c, q, r, row_h, ufix, x0, eps_free, has_eps, f, s, kff, pm, z, u):
+def _solve(A, B, c, q, r, row_h, ufix, x0, eps_free, has_eps, f, s, kff, pm, z, u, stale):
     """The working set's solution for the data c, q, r, h, the fixed values ``ufix`` and the
-    start x0 (its eps entry is ignored); ``f`` factorises the working set. Returns eps."""
-    P, Hzu, Huu, K, kind, vpiv, piv, vvec, alpha, pk, G, pid, porig, snap_fixed, snap_rows, piv0, Gn = f
+    start x0 (its eps entry is ignored); ``f`` factorises the working set. Returns eps.
+
+    The backward pass (``s``, ``kff``, ``pm``) of stage t depends on the factorisation and the
+    data from stage t on only: ``stale`` is the highest stage where either changed since these
+    arrays last held this working set's pass (``p`` or more: every stage), the stages above it
+    are kept as they are.
+    """
+    P, Hzu, Huu, K, kind, vpiv, piv, vvec, alpha, pk, G, pid, porig, snap_fixed, snap_rows, piv0, Gn, rebuilt = f
     p, N = B.shape
     w = np.empty(N)
     hz = np.empty(N)
     const = np.empty(N)
-    for a in range(N):
-        s[p, a] = q[p, a]
-    for i in range(pk[p]):
-        pm[p, i] = row_h[pid[p, i]]
+    if stale >= p:
+        for a in range(N):
+            s[p, a] = q[p, a]
+        for i in range(pk[p]):
+            pm[p, i] = row_h[pid[p, i]]
     dyn = N - 1 if has_eps else N  # the slack: no dynamics, no offset, no input (see factorise)
-    for t in range(p - 1, -1, -1):
+    for t in range(min(stale, p - 1), -1, -1):
         for a in range(N):
             acc = s[t + 1, a]
             for b in range(dyn):
@@ -435,7 +445,7 @@ def _multipliers(A, B, Q, S, R, q, r, fixed, eps_free, has_eps, f, z, u, ell, be
     reductions). Writes ``mu_row`` (rows in the working set), ``mu_u`` (fixed inputs); returns
     the slack bound's multiplier (0 when eps is free).
     """
-    P, Hzu, Huu, K, kind, vpiv, piv, vvec, alpha, pk, G, pid, porig, snap_fixed, snap_rows, piv0, Gn = f
+    P, Hzu, Huu, K, kind, vpiv, piv, vvec, alpha, pk, G, pid, porig, snap_fixed, snap_rows, piv0, Gn, rebuilt = f
     p, N = B.shape
     for a in range(N):
         acc = q[p, a]
@@ -509,10 +519,11 @@ def _workspace(p, N, m):
 
 
 @njit(cache=True)
-def _full_solution(A, B, Q, S, R, c, q, r, row_h, ufix, x0, fixed, eps_free, has_eps, f, ws):
-    """Primal and dual solution of the factorised working set into ``ws``; returns (eps, mu_eps)."""
+def _full_solution(A, B, Q, S, R, c, q, r, row_h, ufix, x0, fixed, eps_free, has_eps, f, ws, stale):
+    """Primal and dual solution of the factorised working set into ``ws``; returns (eps, mu_eps).
+    ``stale``: see :func:`_solve`."""
     s, kff, pm, z, u, ell, beta, phipiv, phi, mu_row, mu_u = ws
-    eps = _solve(A, B, c, q, r, row_h, ufix, x0, eps_free, has_eps, f, s, kff, pm, z, u)
+    eps = _solve(A, B, c, q, r, row_h, ufix, x0, eps_free, has_eps, f, s, kff, pm, z, u, stale)
     mu_eps = _multipliers(A, B, Q, S, R, q, r, fixed, eps_free, has_eps, f, z, u, ell, beta, phipiv, phi, mu_row, mu_u)
     return eps, mu_eps
 
@@ -559,6 +570,16 @@ def _add_force(kind, index, amount, row_stage, row_coef, q, r):
         r[index] += amount  # g = hi - u
     else:
         r[index] -= amount  # g = u - lo
+
+
+@njit(cache=True)
+def _stage(kind, index, row_stage):
+    """The stage whose data the linear term of a constraint enters (see :func:`_add_force`)."""
+    if kind == ROW:
+        return row_stage[index]
+    if kind == EPS:
+        return 0
+    return index
 
 
 @njit(cache=True)
@@ -611,6 +632,13 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_first, row_coef, row_h,
     iterations = 0
     eps = 0.0
     z, u, mu_row, mu_u = base[3], base[4], base[9], base[10]
+    # the highest stage of each workspace's backward pass that the factorisation or the data
+    # changed since that pass (p: all of them; the data are new at every solve)
+    rebuilt = f[17]
+    rebuilt[0] = -1
+    base_stale = p
+    direction_stale = p
+    force_stage = -1  # where the direction's data (a constraint's force) were last
 
     # --- primal-dual active-set rounds from the guess; the working set whose solution violated
     # the fewest optimality conditions is where the exact method starts if they do not settle
@@ -619,12 +647,26 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_first, row_coef, row_h,
     best_eps_free = eps_free
     best_count = p + m + 2
     g_rows = np.empty(m)
+    # a round's working set (and the rows that left) as it began: a round that ends where it
+    # began would repeat itself to the last round (it is a function of them), best set included
+    round_fixed = np.empty(p, dtype=np.int64)
+    round_rows = np.empty(m, dtype=np.bool_)
+    round_left = np.empty(m, dtype=np.bool_)
     for _ in range(rounds):
         iterations += 1
+        round_fixed[:] = fixed
+        round_rows[:] = in_w
+        round_left[:] = left
+        round_eps_free = eps_free
         if not _clean_factorise(A, B, Q, S, R, row_stage, row_first, row_coef, fixed, in_w, eps_free, has_eps, f, left):
             return u.copy(), z.copy(), eps, fixed, in_w, not eps_free, NUMERICAL_FAILURE, iterations
+        base_stale = max(base_stale, rebuilt[0])
+        direction_stale = max(direction_stale, rebuilt[0])
+        rebuilt[0] = -1
         _fixed_values(lo, hi, fixed, ufix)
-        eps, mu_eps = _full_solution(A, B, Q, S, R, c, q, r, row_h, ufix, x0, fixed, eps_free, has_eps, f, base)
+        eps, mu_eps = _full_solution(A, B, Q, S, R, c, q, r, row_h, ufix, x0, fixed, eps_free, has_eps, f, base,
+                                     base_stale)
+        base_stale = -1
         # the optimality conditions this solution violates (the rows' values computed once)
         largest = 1.0
         for t in range(p):
@@ -709,6 +751,10 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_first, row_coef, row_h,
                 changed = True
         if not changed:
             break  # only rows that left before are violated: the exact method takes over
+        if (eps_free == round_eps_free and np.array_equal(fixed, round_fixed) and np.array_equal(in_w, round_rows)
+                and np.array_equal(left, round_left)):
+            break  # the round ended where it began (a row joined that depends on the others, and the
+            # factorisation dropped it again): every round left would repeat it
 
     # --- Goldfarb-Idnani from the rounds' best working set, first reduced until it is dual feasible
     if rounds > 0:
@@ -725,8 +771,13 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_first, row_coef, row_h,
         if not _clean_factorise(A, B, Q, S, R, row_stage, row_first, row_coef, fixed, in_w, eps_free, has_eps, f, left):
             status = NUMERICAL_FAILURE
             break
+        base_stale = max(base_stale, rebuilt[0])
+        direction_stale = max(direction_stale, rebuilt[0])
+        rebuilt[0] = -1
         _fixed_values(lo, hi, fixed, ufix)
-        eps, mu_eps = _full_solution(A, B, Q, S, R, c, q_w, r_w, row_h, ufix, x0, fixed, eps_free, has_eps, f, base)
+        eps, mu_eps = _full_solution(A, B, Q, S, R, c, q_w, r_w, row_h, ufix, x0, fixed, eps_free, has_eps, f, base,
+                                     base_stale)
+        base_stale = -1
         if adding == 0:
             if not started:
                 largest = 1.0
@@ -785,10 +836,13 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_first, row_coef, row_h,
         iterations += 1
         steps += 1
         # the response to the added constraint's multiplier: linear term -grad g_c alone
+        stage = _stage(adding, index, row_stage)
         _add_force(adding, index, 1.0, row_stage, row_coef, force_q, force_r)
         _, d_mu_eps = _full_solution(A, B, Q, S, R, zero_c, force_q, force_r, zero_h, zero_r, zero_x, fixed, eps_free,
-                                     has_eps, f, direction)
+                                     has_eps, f, direction, max(direction_stale, force_stage, stage))
         _add_force(adding, index, -1.0, row_stage, row_coef, force_q, force_r)
+        direction_stale = -1
+        force_stage = stage
         g_now = _constraint(adding, index, lo, hi, row_stage, row_coef, row_h, z, u, True)
         rate = _constraint(adding, index, lo, hi, row_stage, row_coef, row_h, direction[3], direction[4], False)
         step_full = np.inf
@@ -823,6 +877,7 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_first, row_coef, row_h,
         if step_full <= step_partial:
             # full step: the constraint joins, and its multiplier replaces the force
             _add_force(adding, index, -t_c, row_stage, row_coef, q_w, r_w)
+            base_stale = max(base_stale, stage)
             if adding == ROW:
                 in_w[index] = True
             elif adding == EPS:
@@ -834,6 +889,7 @@ def solve(A, B, c, Q, S, R, q, r, lo, hi, row_stage, row_first, row_coef, row_h,
         # partial step: the constraint whose multiplier reaches zero leaves
         t_c += step_partial
         _add_force(adding, index, step_partial, row_stage, row_coef, q_w, r_w)
+        base_stale = max(base_stale, stage)
         if drop_kind == INPUT_HIGH:
             fixed[drop] = 0
         elif drop_kind == ROW:
