@@ -1,13 +1,13 @@
 """CPU time of MPC-V runs per prediction horizon, side by side with another checkout of the tool.
 
-    python benchmarks/mpc_voltage_horizons.py [--horizons 4 6 8 12 16 18] [--cells -47:13 -23:6 -10:12 0:0]
+    python benchmarks/mpc_voltage_horizons.py [--horizons 4 6 8 12 16 18] [--cells=-47:13,-23:6,-10:12,0:0]
                                               [--repeats 3] [--rounds 2]
                                               [--against /path/to/other/.venv/bin/python] [--json FILE]
 
 MPC-V runs at the study's horizons (``studies.horizon.settings_for_horizon``, as ``offroad-mpc
 sweep`` sets them) on a few ditches (``downhill:uphill`` in degrees). Each measurement is
 ``time.process_time`` of ``run_scheme`` in a fresh interpreter, median of ``--repeats`` after a
-warm-up run; with ``--against`` the other interpreter measures the same cases, the two alternating
+warm-up run, with one BLAS thread (as the study's workers run); with ``--against`` the other interpreter measures the same cases, the two alternating
 ``--rounds`` times. Besides the ratio of the CPU medians per horizon the report gives the largest
 relative difference of the runs' summary numbers between the two checkouts (energy, energy drawn,
 crossing time, maximum speed, final position) and whether the crossing and stall flags agree: a
@@ -28,9 +28,11 @@ from _machine import finish, machine  # noqa: E402
 
 INNER = """
 import json, sys, time
+from threadpoolctl import threadpool_limits
 from offroad_mpc.core.scenario import Scenario
 from offroad_mpc.sim.runner import run_scheme
 from offroad_mpc.studies.horizon import settings_for_horizon
+threadpool_limits(limits=1, user_api="blas")  # after the imports: numpy's and scipy's BLAS both loaded
 cases, repeats = json.loads(sys.argv[1]), int(sys.argv[2])
 out = []
 for horizon, down, up in cases:
@@ -67,14 +69,14 @@ def relative_difference(a: float | None, b: float | None) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--horizons", type=float, nargs="+", default=[4.0, 6.0, 8.0, 12.0, 16.0, 18.0])
-    parser.add_argument("--cells", nargs="+", default=["-47:13", "-23:6", "-10:12", "0:0"],
-                        help="ditches as downhill:uphill in degrees")
+    parser.add_argument("--cells", default="-47:13,-23:6,-10:12,0:0",
+                        help="ditches as downhill:uphill in degrees, comma-separated (write --cells=...)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--against", help="another interpreter with another checkout installed")
     parser.add_argument("--json", type=Path)
     arguments = parser.parse_args()
-    cells = [tuple(float(v) for v in cell.split(":")) for cell in arguments.cells]
+    cells = [tuple(float(v) for v in cell.split(":")) for cell in arguments.cells.split(",")]
     cases = [[h, down, up] for h in arguments.horizons for down, up in cells]
     sides = {"this": sys.executable}
     if arguments.against:

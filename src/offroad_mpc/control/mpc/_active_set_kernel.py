@@ -454,24 +454,33 @@ def _multipliers(A, B, Q, S, R, q, r, fixed, eps_free, has_eps, f, z, u, ell, be
         ell[p, a] = acc
     dyn = N - 1 if has_eps else N  # the slack: no dynamics, no input, weighted at stage 0 only
     for t in range(p - 1, -1, -1):
-        acc = R[t] * u[t] + r[t]
+        u_t = u[t]
+        acc = R[t] * u_t + r[t]
         for a in range(dyn):
             acc += S[t, a] * z[t, a] + B[t, a] * ell[t + 1, a]
         beta[t] = acc
-        if kind[t] == PIVOT:
+        pivot = kind[t] == PIVOT
+        pivot_force = 0.0
+        if pivot:
             phipiv[t] = -acc / vpiv[t]
-        for a in range(N):
-            acc = q[t, a] + S[t, a] * u[t]
+            pivot_force = phipiv[t] * vpiv[t]
+        for a in range(dyn):
+            acc = q[t, a] + S[t, a] * u_t
             for b in range(dyn):
                 acc += Q[t, a, b] * z[t, b]
-            if a < dyn:
-                for b in range(dyn):
-                    acc += A[t, b, a] * ell[t + 1, b]
-            else:
-                acc += ell[t + 1, N - 1] + Q[t, a, N - 1] * z[t, N - 1]
-            if kind[t] == PIVOT:
-                acc -= phipiv[t] * vpiv[t] * K[t, a]  # the pivot row G A = -v K
+            for b in range(dyn):
+                acc += A[t, b, a] * ell[t + 1, b]
+            if pivot:
+                acc -= pivot_force * K[t, a]  # the pivot row G A = -v K
             ell[t, a] = acc
+        if has_eps:
+            acc = q[t, N - 1] + S[t, N - 1] * u_t
+            for b in range(dyn):
+                acc += Q[t, N - 1, b] * z[t, b]
+            acc += ell[t + 1, N - 1] + Q[t, N - 1, N - 1] * z[t, N - 1]
+            if pivot:
+                acc -= pivot_force * K[t, N - 1]
+            ell[t, N - 1] = acc
     for i in range(pk[0]):
         phi[0, i] = 0.0
     mu_eps = 0.0

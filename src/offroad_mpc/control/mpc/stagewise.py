@@ -90,31 +90,45 @@ def autonomous_states(A: Sequence[np.ndarray], B: Sequence[np.ndarray]) -> np.nd
 
 
 @njit(cache=True, inline="always")
-def _two_products(M, a, N, b, row):
-    """Row ``row`` of M a + N b (small matrices, inside the per-stage loops)."""
+def _two_products(M, m, a, ka, N, n, b, kb, row):
+    """Row ``row`` of M[m] a[ka] + N[n] b[kb] (small matrices, inside the per-stage loops; indexed
+    in place: a slice per stage would cost more than the products)."""
     value = 0.0
-    for j in range(a.shape[0]):
-        value += M[row, j] * a[j]
-    for j in range(b.shape[0]):
-        value += N[row, j] * b[j]
+    for j in range(a.shape[1]):
+        value += M[m, row, j] * a[ka, j]
+    for j in range(b.shape[1]):
+        value += N[n, row, j] * b[kb, j]
     return value
 
 
 @njit(cache=True)
-def _problem(x_autonomous, preview, references, A_xd, A_dd, B_vx, B_vd, C_d, D_v, C_x, q_y, row_stage, row_output,
-             row_side, row_constant, c, offsets, d_traj, q, h):
+def _problem(x_full, autonomous, driven, u_prev, has_uprev, preview, references, targets, q_u, rows_start, A_xd, A_dd,
+             B_vx, B_vd, C_d, D_v, C_x, q_y, row_stage, row_output, row_side, row_constant, c, offsets, d_traj, q, h, r,
+             x0, in_rows):
     """The step's data: disturbance-state trajectory, dynamics offsets c_k, output offsets of
-    y(k+1)..y(k+p), the linear state terms q and the row constants h."""
+    y(k+1)..y(k+p), the linear state and input terms q and r, the row constants h, the start
+    x0 (driven states, previous input) and the guessed rows as a mask ``in_rows``."""
     p = c.shape[0]
-    d_traj[0] = x_autonomous
+    for i in range(autonomous.shape[0]):
+        d_traj[0, i] = x_full[autonomous[i]]
+    x0[:] = 0.0
+    for i in range(driven.shape[0]):
+        x0[i] = x_full[driven[i]]
+    if has_uprev:
+        x0[driven.shape[0]] = u_prev[0]
+    for k in range(p):
+        r[k] = -2.0 * q_u[k] * targets[k, 0]
+    in_rows[:] = False
+    for l in rows_start:
+        in_rows[l] = True
     c[:] = 0.0
     for k in range(p):
         for i in range(d_traj.shape[1]):
-            d_traj[k + 1, i] = _two_products(A_dd[k], d_traj[k], B_vd[k], preview[k], i)
+            d_traj[k + 1, i] = _two_products(A_dd, k, d_traj, k, B_vd, k, preview, k, i)
         for i in range(A_xd.shape[1]):
-            c[k, i] = _two_products(A_xd[k], d_traj[k], B_vx[k], preview[k], i)
+            c[k, i] = _two_products(A_xd, k, d_traj, k, B_vx, k, preview, k, i)
         for i in range(offsets.shape[1]):
-            offsets[k, i] = _two_products(C_d[k], d_traj[k + 1], D_v[k], preview[k + 1], i)
+            offsets[k, i] = _two_products(C_d, k, d_traj, k + 1, D_v, k, preview, k + 1, i)
     # half form: q_{k+1} = 2 C_x' W_y (offset - reference), h = side * offset + constant
     q[:] = 0.0
     for k in range(p):
@@ -128,14 +142,32 @@ def _problem(x_autonomous, preview, references, A_xd, A_dd, B_vx, B_vd, C_d, D_v
 
 
 @njit(cache=True)
-def _outputs(C_x, x, offsets, out):
-    """y(k+1)..y(k+p) of the driven-state trajectory x (stages 0..p)."""
+def _shifted_rows(rows, row_shift, row_stage, horizon):
+    """The rows ``row_shift`` of ``rows`` and those of the last stage, sorted, each once."""
+    keep = np.zeros(row_shift.shape[0], dtype=np.bool_)
+    for l in rows:
+        if row_shift[l] >= 0:
+            keep[row_shift[l]] = True
+        if row_stage[l] == horizon:
+            keep[l] = True
+    return np.flatnonzero(keep)
+
+
+@njit(cache=True)
+def _trajectories(C_x, x, offsets, d_traj, driven, autonomous, out, states):
+    """y(k+1)..y(k+p) of the driven-state trajectory x (stages 0..p) into ``out``, and the
+    augmented states (driven from x, autonomous from ``d_traj``) into ``states``."""
     for k in range(out.shape[0]):
         for j in range(out.shape[1]):
             acc = 0.0
             for i in range(C_x.shape[2]):
                 acc += C_x[k, j, i] * x[k + 1, i]
             out[k, j] = acc + offsets[k, j]
+    for k in range(states.shape[0]):
+        for i in range(driven.shape[0]):
+            states[k, driven[i]] = x[k, i]
+        for i in range(autonomous.shape[0]):
+            states[k, autonomous[i]] = d_traj[k, i]
 
 
 class StagewiseQP:
@@ -239,6 +271,10 @@ class StagewiseQP:
         # the factorisation of the last solve's working set, reused by the next
         self._factorisation = kernel.factorisation(p, N, len(self._row_stage))
         self._work = kernel.scratch(p, N, len(self._row_stage))
+        rows = len(self._row_stage)
+        self._data = (np.zeros((p, N)), np.empty((p, ny)), np.empty((p + 1, len(autonomous))), np.zeros((p + 1, N)),
+                      np.empty(rows), np.empty(p), np.zeros(N), np.zeros(rows, dtype=np.bool_))
+        self._no_rows = np.zeros(0, dtype=np.int64)
         every_free = np.zeros(p, dtype=np.int64)
         no_rows = np.zeros(len(self._row_stage), dtype=np.bool_)
         self.convex = kernel.factorise(self._A, self._B, self._Q, self._S, self._R, self._row_stage, self._row_first,
@@ -277,10 +313,7 @@ class StagewiseQP:
         """Output rows of a solution, one step later: the rows of its first step leave, and a
         row of its last step also stays there (an arc of the bound that reaches the end of the
         horizon most likely goes on)."""
-        rows = np.asarray(rows, dtype=np.int64)
-        moved = self._row_shift[rows]
-        last = rows[self._row_stage[rows] == self.horizon]
-        return np.union1d(moved[moved >= 0], last)
+        return _shifted_rows(np.asarray(rows, dtype=np.int64), self._row_shift, self._row_stage, self.horizon)
 
     def solve(self, x_full: np.ndarray, u_prev: np.ndarray, preview: np.ndarray, references: np.ndarray,
               targets: np.ndarray, fixed_start: np.ndarray, rows_start: np.ndarray | None = None,
@@ -291,26 +324,17 @@ class StagewiseQP:
         rows ``rows_start`` (indices, e.g. :meth:`shifted_rows` of the last solution) and
         whether the slack is held at 0."""
         started = time.perf_counter()
-        p, n, nx, ny, N = self.horizon, self.n, self.nx, self.ny, self.N
-        c = np.zeros((p, N))
-        offsets = np.empty((p, ny))
-        d_traj = np.empty((p + 1, len(self.autonomous)))
-        q = np.zeros((p + 1, N))
-        h = np.empty(len(self._row_stage))
-        _problem(np.ascontiguousarray(x_full[self.autonomous]), np.ascontiguousarray(preview, dtype=float).reshape(p + 1, self.nv),
-                 np.ascontiguousarray(references, dtype=float), self._A_xd, self._A_dd, self._B_vx, self._B_vd,
-                 self._C_d, self._D_v, self._C_x, self._q_y, self._row_stage, self._row_output, self._row_side,
-                 self._row_constant, c, offsets, d_traj, q, h)
-        r = -2.0 * self._q_u * targets[:, 0]
-        x0 = np.zeros(N)
-        x0[:nx] = x_full[self.driven]
-        if self.has_uprev:
-            x0[nx] = u_prev[0]
+        p, ny = self.horizon, self.ny
+        c, offsets, d_traj, q, h, r, x0, in_rows = self._data  # the step's data: overwritten every solve
+        _problem(np.ascontiguousarray(x_full, dtype=float), self.autonomous, self.driven,
+                 np.ascontiguousarray(u_prev, dtype=float), self.has_uprev,
+                 np.ascontiguousarray(preview, dtype=float).reshape(p + 1, self.nv),
+                 np.ascontiguousarray(references, dtype=float), np.ascontiguousarray(targets, dtype=float), self._q_u,
+                 self._no_rows if rows_start is None else np.asarray(rows_start, dtype=np.int64), self._A_xd,
+                 self._A_dd, self._B_vx, self._B_vd, self._C_d, self._D_v, self._C_x, self._q_y, self._row_stage,
+                 self._row_output, self._row_side, self._row_constant, c, offsets, d_traj, q, h, r, x0, in_rows)
         if not self.keep_factorisation:
             self._factorisation[13][:] = kernel.INVALID
-        in_rows = np.zeros(len(self._row_stage), dtype=np.bool_)
-        if rows_start is not None:
-            in_rows[np.asarray(rows_start, dtype=np.int64)] = True
         u, z, slack, fixed, in_w, slack_fixed, code, iterations = kernel.solve(
             self._A, self._B, c, self._Q, self._S, self._R, q, r, self._lo, self._hi, self._row_stage, self._row_first,
             self._row_coef, h, self.has_slack, x0, self._factorisation, self._work, np.asarray(fixed_start, dtype=np.int64),
@@ -319,10 +343,8 @@ class StagewiseQP:
         )
         success = code == kernel.SOLVED and math.isfinite(u.sum())
         states = np.empty((p + 1, self.augmented_states))
-        states[:, self.driven] = z[:, :nx]
-        states[:, self.autonomous] = d_traj
         outputs = np.empty((p, ny))
-        _outputs(self._C_x, z, offsets, outputs)
+        _trajectories(self._C_x, z, offsets, d_traj, self.driven, self.autonomous, outputs, states)
         return StagewiseResult(
             inputs=u[:, None], states=states, outputs=outputs, slack=float(slack), status=STATUS[int(code)],
             success=success, iterations=int(iterations), solve_time_s=time.perf_counter() - started, fixed=fixed,
