@@ -24,7 +24,9 @@ predictor gain of (2-21) is ``K_ob = A M``.
 
 from __future__ import annotations
 
+import copy
 import itertools
+import pickle
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -285,7 +287,28 @@ def _filter_radius(model: DisturbanceModel, covariances: tuple[np.ndarray, np.nd
     return float(np.max(np.abs(gain.observer_poles(model.A, C)))), gain
 
 
+_DESIGNS: dict[bytes, tuple[DisturbanceModel, KalmanGain]] = {}
+DESIGNS_KEPT = 16
+"""Estimator designs kept per process (a study builds the same controller for every run: the
+automatic disturbance model compares about ten Kalman designs, most of a controller's set-up)."""
+
+
 def design_estimator(plant: PlantModel, output_disturbance: str | list[int], mv_variance: np.ndarray,
+                     disturbance_variance: float, measurement_variance: np.ndarray) -> tuple[DisturbanceModel, KalmanGain]:
+    """The disturbance model and its steady-state Kalman gain (:func:`estimator_design`), a copy of
+    the design kept from an earlier call with the same arguments (exactly: their pickled bytes)."""
+    key = pickle.dumps((plant, output_disturbance, np.asarray(mv_variance, dtype=float), float(disturbance_variance),
+                        np.asarray(measurement_variance, dtype=float)))
+    design = _DESIGNS.get(key)
+    if design is None:
+        design = estimator_design(plant, output_disturbance, mv_variance, disturbance_variance, measurement_variance)
+        if len(_DESIGNS) >= DESIGNS_KEPT:
+            del _DESIGNS[next(iter(_DESIGNS))]  # the oldest
+        _DESIGNS[key] = design
+    return copy.deepcopy(design)
+
+
+def estimator_design(plant: PlantModel, output_disturbance: str | list[int], mv_variance: np.ndarray,
                      disturbance_variance: float, measurement_variance: np.ndarray) -> tuple[DisturbanceModel, KalmanGain]:
     """The disturbance model and its steady-state Kalman gain.
 

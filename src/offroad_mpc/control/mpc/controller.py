@@ -94,8 +94,10 @@ def per_step(value: Any, steps: int, signals: int, name: str, allow_infinite: bo
     rows = array.shape[0]
     if rows > steps:
         raise InputError(f"{name}: {rows} rows exceed the horizon {steps}")
-    bad = np.isnan(array) if allow_infinite else ~np.isfinite(array)
-    if bad.any():
+    # one sum tells most arrays are fine: a NaN makes it NaN, an infinity infinite or NaN
+    total = float(array.sum())
+    if not (total == total if allow_infinite else math.isfinite(total)) and (
+            bad := np.isnan(array) if allow_infinite else ~np.isfinite(array)).any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
         raise InputError(f"{name}: entry {where if array.shape[0] > 1 else where[1]} = {array[where]!r} is invalid "
                          f"(allowed: {allowed})")
