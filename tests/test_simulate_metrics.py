@@ -116,7 +116,21 @@ def test_duration_must_fit_the_period(params, ditch):
         simulate(Plant(params, ditch), ConstantCommand("c", Converter.VOLTAGE, 1.0, 0.02), 1.01)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.xfail(strict=True, reason="issue 14, open: a light robot whose current settles inside the brush "
+                   "band (1 kg, 0.25 ohm, 0.1 mH, 3 V on level road) leaves 0.77 % of its input unexplained: inside "
+                   "the band the brush drop acts as a resistance of 1.2 ohm (5 x R), which the integrator's exact "
+                   "linear part does not carry")
+def test_ledger_of_a_light_robot_with_its_current_in_the_brush_band():
+    # found by the random test below (before it was derandomized for a reproducible CI)
+    params = RobotParams.create(mass_kg=1.0, armature_resistance_ohm=0.25, armature_inductance_H=1e-4,
+                                rolling_resistance=0.0, gearbox_efficiency=1.0)
+    trajectory = simulate(Plant(params, Terrain.from_segments([(1.0, 0.0)])),
+                          ConstantCommand("c", Converter.VOLTAGE, 3.0, 0.02), 1.0)
+    assert abs(energy_balance(trajectory)["residual_relative"]) <= 1e-6
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
+          database=None)
 @given(
     mass=st.floats(0.5, 50.0),
     resistance=st.floats(0.2, 10.0),
