@@ -16,7 +16,7 @@ offroad-mpc run -q --terrain dem:jacksboro --duration 60 --output "$out/dem" --s
     --scheme optimum
 cp "$out/dem/route.png" docs/figures/route_jacksboro.png
 cp "$out/dem/route_map.png" docs/figures/route_map_jacksboro.png
-# the study figures come from the full default study (18 min on 2 cores):
+# the study figures come from the full default study (12 min on 2 cores):
 #   offroad-mpc sweep --store "$out/sweep.sqlite" && offroad-mpc fit --store "$out/sweep.sqlite" --output "$out/study"
 #   offroad-mpc report --store "$out/sweep.sqlite" --output "$out/study"
 #   surface_mpc_voltage_8_s.png, surface_economic_mpc.png, study_horizon.png -> docs/figures/study_*.png
