@@ -12,6 +12,7 @@ import typer
 from rich.console import Console
 
 from offroad_mpc import __version__, cli
+from offroad_mpc.report import console as console_module
 from offroad_mpc.report.console import progress_bar, summary_table
 from offroad_mpc.control.controllers.schemes import SCHEMES
 from offroad_mpc.sim.runner import KNOWN_SCHEMES
@@ -113,3 +114,32 @@ def test_progress_shows_rate_and_eta():
         progress.refresh()
         line = screen.export_text()
     assert "5/10" in line and "runs/s" in line and "ETA" in line
+
+
+def test_progress_off_a_terminal_is_written_as_lines(monkeypatch):
+    # in a log file or CI rich draws nothing until the end: a plain line now and then instead
+    monkeypatch.setattr(console_module, "LOG_INTERVAL_S", 0.05)
+    log = io.StringIO()
+    screen = Console(file=log, force_terminal=False, width=120)
+    with progress_bar(screen, "sweep", "runs") as progress:
+        task = progress.add_task("sweep", total=10)
+        for done in range(1, 11):
+            time.sleep(0.03)
+            if done % 2:
+                progress.update(task, completed=done)
+            else:
+                progress.advance(task)
+    lines = [line for line in log.getvalue().splitlines() if line.startswith("sweep: ")]
+    assert len(lines) >= 2
+    done, total = re.match(r"sweep: (\d+) of (\d+) runs, [0-9.]+ runs/s, ETA \d+ s$", lines[-1]).groups()
+    assert int(total) == 10 and 1 <= int(done) <= 10
+
+
+def test_progress_quiet_off_a_terminal_writes_nothing(monkeypatch):
+    monkeypatch.setattr(console_module, "LOG_INTERVAL_S", 0.0)
+    log = io.StringIO()
+    with progress_bar(Console(file=log, force_terminal=False), "sweep", "runs", quiet=True) as progress:
+        task = progress.add_task("sweep", total=3)
+        for _ in range(3):
+            progress.advance(task)
+    assert log.getvalue().strip() == ""

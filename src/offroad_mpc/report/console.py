@@ -63,12 +63,52 @@ class RateColumn(ProgressColumn):
         return Text("" if speed is None else f"{speed:.3g} {self.unit}/s")
 
 
+LOG_INTERVAL_S = 15.0
+"""Off a terminal (a log file, CI), the progress is written as a line at most this often [s]."""
+
+
+class LoggedProgress(Progress):
+    """A :class:`rich.progress.Progress` that, off a terminal (where rich draws nothing until the
+    end), writes one plain line at most every :data:`LOG_INTERVAL_S`: done of total, rate, ETA."""
+
+    def __init__(self, *columns: Any, label: str, unit: str, **kwargs: Any) -> None:
+        super().__init__(*columns, **kwargs)
+        self._label, self._unit = label, unit
+        self._logged_at: float | None = None
+
+    def update(self, task_id: TaskID, **kwargs: Any) -> None:
+        super().update(task_id, **kwargs)
+        self._log(task_id)
+
+    def advance(self, task_id: TaskID, advance: float = 1) -> None:
+        super().advance(task_id, advance)
+        self._log(task_id)
+
+    def _log(self, task_id: TaskID) -> None:
+        if self.disable or self.console.is_terminal:
+            return
+        now = self.get_time()
+        if self._logged_at is None:
+            self._logged_at = now
+            return
+        if now - self._logged_at < LOG_INTERVAL_S:
+            return
+        self._logged_at = now
+        task = self._tasks[task_id]
+        total = "?" if task.total is None else f"{task.total:g}"
+        speed = task.speed
+        rate = "" if not speed else f", {speed:.3g} {self._unit}/s"
+        eta = "" if task.time_remaining is None else f", ETA {task.time_remaining:.0f} s"
+        self.console.print(Text(f"{self._label}: {task.completed:g} of {total} {self._unit}{rate}{eta}"))
+
+
 def progress_bar(console: Console, label: str, unit: str, quiet: bool = False) -> Progress:
-    """A progress bar with count, rate, elapsed time and ETA (``ETA -:--:--`` until measured)."""
-    return Progress(
+    """A progress bar with count, rate, elapsed time and ETA (``ETA -:--:--`` until measured); off a
+    terminal a line every :data:`LOG_INTERVAL_S` instead (:class:`LoggedProgress`)."""
+    return LoggedProgress(
         TextColumn(label, markup=False), BarColumn(), MofNCompleteColumn(), RateColumn(unit),
         TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-        console=console, disable=quiet, transient=True,
+        console=console, disable=quiet, transient=True, label=label, unit=unit,
     )
 
 
@@ -77,4 +117,4 @@ def reporter(progress: Progress, task: TaskID) -> Callable[[int, int], None]:
     return lambda done, total: progress.update(task, completed=done, total=total)
 
 
-__all__ = ["RateColumn", "progress_bar", "reporter", "summary_table"]
+__all__ = ["LoggedProgress", "RateColumn", "progress_bar", "reporter", "summary_table"]
