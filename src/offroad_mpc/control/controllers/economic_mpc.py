@@ -86,7 +86,7 @@ import numpy as np
 from offroad_mpc.control.controllers.base import Controller, Measurement, Preview
 from offroad_mpc.control.planning import transitions as tr
 from offroad_mpc.control.planning.held_command import (
-    STOPPED_MPS, Breakaway, breakaway_current, held_node, held_voltage, keep_in_interval,
+    STOPPED_MPS, Breakaway, breakaway_current, held_node, held_voltage, keep_in_interval, same_ground,
 )
 from offroad_mpc.control.planning.spatial_dp import (
     DEFAULT_TRACTION_MARGIN, RUN_UPS_M, Objective, PlannedSteps, Road, SpatialPlanner, ValueFunction, least_multiplier,
@@ -563,9 +563,8 @@ class EconomicMPC(Controller):
         step = j - 1 if j > 0 else 0
         slope = road.slope_rad[step]
         ds = road.position_m[j] - x
-        same_ground = j + 1 < len(road.position_m) and peaks[j] == peaks[step] and (
-            rollings[j] == rollings[step] or (np.isnan(rollings[j]) and np.isnan(rollings[step])))
-        if ds < 0.25 * self.planner.dx and same_ground and road.slope_rad[j] == slope:
+        on_one_ground = j + 1 < len(road.position_m) and same_ground(peaks, rollings, road.curve_table(), j, step)
+        if ds < 0.25 * self.planner.dx and on_one_ground and road.slope_rad[j] == slope:
             j += 1  # a step too short to steer: plan to the next node
             ds = road.position_m[j] - x
         held = held_node(road, x, v, j, self.period_s, peaks, rollings)

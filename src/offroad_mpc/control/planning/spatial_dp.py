@@ -575,10 +575,10 @@ class SpatialPlanner:
     def drawn_only(self) -> bool:
         return self.objective == "energy_drawn"
 
-    def _step_grounds(self, road: Road) -> tuple[np.ndarray, np.ndarray]:
-        """``(rolling resistance, ground rows)`` of every step of ``road`` (:func:`transitions.ground_row`),
-        kept for the last :data:`GROUND_ROWS_KEPT` roads (a re-plan's road is read by its value
-        function, its plans and every control step on it)."""
+    def ground_rows(self, road: Road) -> tuple[np.ndarray, np.ndarray]:
+        """``(rolling resistance, ground rows)`` of every step of ``road`` (:func:`transitions.ground_row`,
+        what :meth:`best_control_on` reads), kept for the last :data:`GROUND_ROWS_KEPT` roads (a
+        re-plan's road is read by its value function, its plans and every control step on it)."""
         kept = self._ground_rows.get(id(road))
         if kept is not None and kept[0] is road:
             return kept[1]
@@ -592,11 +592,6 @@ class SpatialPlanner:
         if len(self._ground_rows) >= GROUND_ROWS_KEPT:
             self._ground_rows.pop(next(iter(self._ground_rows)))
         self._ground_rows[id(road)] = (road, grounds)
-
-    def ground_rows(self, road: Road) -> tuple[np.ndarray, np.ndarray]:
-        """``(rolling resistance, ground rows)`` of every step of ``road`` (what :meth:`best_control_on`
-        reads: :func:`transitions.ground_row`)."""
-        return self._step_grounds(road)
 
     def _ground_row(self, slope_rad: float, peak_friction: float, rolling_resistance: float, curve) -> np.ndarray:
         c = self._constants
@@ -633,7 +628,7 @@ class SpatialPlanner:
         values = np.empty((steps + 1, m))
         arrays = [np.empty(steps + 1) for _ in range(4)]
         _backward(self._constants, np.ascontiguousarray(road.steps_m), np.ascontiguousarray(road.slope_rad),
-                  *self._step_grounds(road), self.speeds,
+                  *self.ground_rows(road), self.speeds,
                   self.dv, self.speed_limit, self.drawn_only, float(multiplier), self.controls, self.refinements, final, low, high,
                   low_value, high_value, values, arrays[0], arrays[1], arrays[2], arrays[3])
         return ValueFunction(road, float(multiplier), values, arrays[0], arrays[1], arrays[2], arrays[3])
@@ -645,7 +640,7 @@ class SpatialPlanner:
         speed, time = np.empty(steps + 1), np.empty(steps + 1)
         per_step = [np.empty(steps) for _ in range(4)]
         ok = _forward(self._constants, np.ascontiguousarray(road.steps_m), np.ascontiguousarray(road.slope_rad),
-                      *self._step_grounds(road), self.speeds, self.dv, self.speed_limit, self.drawn_only, value.multiplier, self.controls, self.refinements,
+                      *self.ground_rows(road), self.speeds, self.dv, self.speed_limit, self.drawn_only, value.multiplier, self.controls, self.refinements,
                       value.values, value.low_speed, value.low_value, value.high_speed, value.high_value,
                       float(start_speed_mps), speed, time, *per_step)
         if not ok:
@@ -660,7 +655,7 @@ class SpatialPlanner:
         if j == 0 or j >= len(road.position_m):
             return None
         tail = road.tail(position_m, j)
-        rolling, table = self._step_grounds(road)  # the tail's steps are the road's from j - 1 on
+        rolling, table = self.ground_rows(road)  # the tail's steps are the road's from j - 1 on
         self._keep_ground_rows(tail, (np.ascontiguousarray(rolling[j - 1:]), np.ascontiguousarray(table[j - 1:])))
         arrays = [np.concatenate([a[j:j + 1], a[j:]]) for a in (value.values, value.low_speed, value.low_value,
                                                                value.high_speed, value.high_value)]
